@@ -1,0 +1,157 @@
+"""Read and write trajectory files.
+
+TUM: one pose a line, ``timestamp tx ty tz qx qy qz qw`` separated by white space, ``#`` starts a
+comment. CSV: a header naming the same eight columns (in any order, extra columns ignored), then
+one pose a row.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from demo2robot.errors import InputError
+from demo2robot.trajectory import Trajectory
+
+COLUMNS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
+
+
+def _parse_row(fields: Sequence[str], path: Path, lineno: int) -> list[float]:
+    if len(fields) != 8:
+        raise InputError(
+            f"expected 8 columns ({' '.join(COLUMNS)}), got {len(fields)}", path, lineno
+        )
+    try:
+        row = [float(f) for f in fields]
+    except ValueError:
+        bad = next(f for f in fields if not _is_float(f))
+        raise InputError(f"not a number: {bad!r}", path, lineno) from None
+    if not all(math.isfinite(v) for v in row):
+        raise InputError("NaN or infinite value", path, lineno)
+    if row[4] ** 2 + row[5] ** 2 + row[6] ** 2 + row[7] ** 2 < 1e-18:
+        raise InputError("zero quaternion", path, lineno)
+    return row
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def _tum_rows(text: str, path: Path) -> tuple[list[list[float]], list[int]]:
+    rows, lines = [], []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        rows.append(_parse_row(line.split(), path, lineno))
+        lines.append(lineno)
+    return rows, lines
+
+
+def _csv_rows(text: str, path: Path) -> tuple[list[list[float]], list[int]]:
+    reader = csv.reader(io.StringIO(text))
+    header: list[str] | None = None
+    rows, lines = [], []
+    for fields in reader:
+        lineno = reader.line_num
+        if not fields or fields[0].lstrip().startswith("#"):
+            continue
+        fields = [f.strip() for f in fields]
+        if header is None:
+            header = [f.lower() for f in fields]
+            missing = [c for c in COLUMNS if c not in header]
+            if missing:
+                raise InputError(
+                    f"CSV header lacks column(s) {', '.join(missing)}; "
+                    f"expected {','.join(COLUMNS)}",
+                    path,
+                    lineno,
+                )
+            cols = [header.index(c) for c in COLUMNS]
+            continue
+        if len(fields) != len(header):
+            raise InputError(f"expected {len(header)} columns, got {len(fields)}", path, lineno)
+        rows.append(_parse_row([fields[c] for c in cols], path, lineno))
+        lines.append(lineno)
+    return rows, lines
+
+
+def _looks_like_csv(text: str) -> bool:
+    for raw in text.splitlines():
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        first = line.split(",")[0].split()[0] if line.split(",")[0].split() else ""
+        return "," in line and not _is_float(first)
+    return False
+
+
+def read_trajectory(path: str | Path) -> Trajectory:
+    """Read a TUM or CSV trajectory file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    Trajectory
+        All poses marked observed; ``name`` is the file name.
+
+    Raises
+    ------
+    InputError
+        Naming the file and line: unreadable file, wrong column count, a value that is not a
+        number, NaN/inf, a zero quaternion, duplicate or decreasing timestamps, or no pose at all.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise InputError(f"cannot read file: {reason}", path) from None
+    rows, lines = _csv_rows(text, path) if _looks_like_csv(text) else _tum_rows(text, path)
+    if not rows:
+        raise InputError("no poses in file", path)
+    data = np.asarray(rows, dtype=np.float64)
+    dt = np.diff(data[:, 0])
+    if (dt <= 0).any():
+        i = int(np.argmax(dt <= 0)) + 1
+        what = "duplicate" if dt[i - 1] == 0 else "decreasing"
+        raise InputError(f"{what} timestamp {data[i, 0]!r}", path, lines[i])
+    return Trajectory.from_array(data, name=str(path))
+
+
+def _format_rows(data: np.ndarray) -> Iterable[str]:
+    for r in data:
+        yield f"{r[0]:.9f} " + " ".join(f"{v:.9g}" for v in r[1:]) + "\n"
+
+
+def write_tum(path: str | Path, trajectory: Trajectory, header: str | None = None) -> None:
+    """Write a trajectory as a TUM file (``timestamp tx ty tz qx qy qz qw``, ``#`` header)."""
+    with open(path, "w") as fh:
+        fh.write(f"# {header}\n" if header else "# timestamp tx ty tz qx qy qz qw\n")
+        fh.writelines(_format_rows(trajectory.as_array()))
+
+
+def write_segments_csv(
+    path: str | Path,
+    timestamps: np.ndarray,
+    labels: Sequence[str],
+    hand_observed: np.ndarray,
+    object_observed: np.ndarray,
+) -> None:
+    """Write ``timestamp,segment,hand_observed,object_observed`` with one row per stamp."""
+    with open(path, "w", newline="") as fh:
+        fh.write("timestamp,segment,hand_observed,object_observed\n")
+        for t, s, h, o in zip(timestamps, labels, hand_observed, object_observed, strict=True):
+            fh.write(f"{t:.9f},{s},{int(bool(h))},{int(bool(o))}\n")

@@ -1,0 +1,344 @@
+"""Vectorised SE(3) algebra on batches of rigid transforms.
+
+Conventions (see ``DESIGN.md``):
+
+* quaternions are ``(qx, qy, qz, qw)``; ``(n, 7)`` pose arrays are ``x y z qx qy qz qw``;
+* ``a @ b`` composes transforms (``b`` expressed in ``a``'s frame), so that
+  ``T_world_tcp = T_world_object @ T_object_tcp``;
+* tangent vectors are ordered **(rho, phi)**: translation part first, rotation part second,
+  ``xi = (rho_x, rho_y, rho_z, phi_x, phi_y, phi_z)``; ``Exp(xi) = (V(phi) rho, Exp_SO3(phi))``;
+* perturbations are applied on the right, ``X @ SE3.exp(delta)``; :func:`right_jacobian_inv`
+  is the matching inverse right Jacobian, ``Log(Exp(xi) Exp(d)) ~= xi + Jr^-1(xi) d``.
+
+Rotations are converted with :class:`scipy.spatial.transform.Rotation`; the batched Jacobians
+and the ``V`` matrices are written out in numpy because they are the hot loop of the trajectory
+correction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation, Slerp
+
+FloatArray = NDArray[np.float64]
+
+#: Below this rotation angle (rad) the closed forms are replaced by their Taylor series.
+_SMALL_ANGLE = 1e-3
+
+
+def hat(v: ArrayLike) -> FloatArray:
+    """Skew-symmetric matrices of 3-vectors.
+
+    Parameters
+    ----------
+    v : array-like, shape (..., 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``hat(a) @ b == cross(a, b)``.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1] = -v[..., 2]
+    out[..., 0, 2] = v[..., 1]
+    out[..., 1, 0] = v[..., 2]
+    out[..., 1, 2] = -v[..., 0]
+    out[..., 2, 0] = -v[..., 1]
+    out[..., 2, 1] = v[..., 0]
+    return out
+
+
+def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
+    """Coefficients of the SO(3)/SE(3) series, safe at zero angle.
+
+    Returns ``theta, a, b, c, d, e`` of shape ``(...)`` with
+
+    * ``a = (1 - cos t) / t**2``
+    * ``b = (t - sin t) / t**3``
+    * ``c = 1/t**2 - (1 + cos t) / (2 t sin t)``   (inverse Jacobian coefficient)
+    * ``d = (t**2 + 2 cos t - 2) / (2 t**4)``
+    * ``e = (2 t - 3 sin t + t cos t) / (2 t**5)``
+    """
+    theta = np.linalg.norm(phi, axis=-1)
+    small = theta < _SMALL_ANGLE
+    t = np.where(small, 1.0, theta)
+    t2 = t * t
+    s, co = np.sin(t), np.cos(t)
+    a = (1.0 - co) / t2
+    b = (t - s) / (t2 * t)
+    c = 1.0 / t2 - (1.0 + co) / (2.0 * t * s)
+    d = (t2 + 2.0 * co - 2.0) / (2.0 * t2 * t2)
+    e = (2.0 * t - 3.0 * s + t * co) / (2.0 * t2 * t2 * t)
+    if np.any(small):
+        z2 = theta * theta
+        a = np.where(small, 0.5 - z2 / 24.0, a)
+        b = np.where(small, 1.0 / 6.0 - z2 / 120.0, b)
+        c = np.where(small, 1.0 / 12.0 + z2 / 720.0, c)
+        d = np.where(small, 1.0 / 24.0 - z2 / 720.0, d)
+        e = np.where(small, 1.0 / 120.0 - z2 / 2520.0, e)
+    return theta, a, b, c, d, e
+
+
+def so3_right_jacobian(phi: ArrayLike) -> FloatArray:
+    """Right Jacobian of SO(3), shape ``(..., 3, 3)`` for ``phi`` of shape ``(..., 3)``."""
+    phi = np.asarray(phi, dtype=np.float64)
+    _, a, b, *_ = _angle_coefficients(phi)
+    W = hat(phi)
+    return np.eye(3) - a[..., None, None] * W + b[..., None, None] * (W @ W)
+
+
+def so3_right_jacobian_inv(phi: ArrayLike) -> FloatArray:
+    """Inverse right Jacobian of SO(3), shape ``(..., 3, 3)``."""
+    phi = np.asarray(phi, dtype=np.float64)
+    _, _, _, c, *_ = _angle_coefficients(phi)
+    W = hat(phi)
+    return np.eye(3) + 0.5 * W + c[..., None, None] * (W @ W)
+
+
+def _q_matrix(rho: FloatArray, phi: FloatArray) -> FloatArray:
+    """The coupling block ``Q(rho, phi)`` of the *left* SE(3) Jacobian, shape (..., 3, 3)."""
+    _, _, b, _, d, e = _angle_coefficients(phi)
+    P = hat(phi)
+    Rh = hat(rho)
+    PR = P @ Rh
+    RP = Rh @ P
+    PRP = PR @ P
+    PPR = P @ PR
+    RPP = RP @ P
+    b_ = b[..., None, None]
+    d_ = d[..., None, None]
+    e_ = e[..., None, None]
+    return 0.5 * Rh + b_ * (PR + RP + PRP) + d_ * (PPR + RPP - 3.0 * PRP) + e_ * (PRP @ P + P @ PRP)
+
+
+def right_jacobian_inv(xi: ArrayLike) -> FloatArray:
+    """Inverse right Jacobian of SE(3) in (rho, phi) order.
+
+    Parameters
+    ----------
+    xi : array-like, shape (..., 6)
+
+    Returns
+    -------
+    ndarray, shape (..., 6, 6)
+        ``Log(Exp(xi) @ Exp(d)) = xi + right_jacobian_inv(xi) @ d + O(|d|^2)``.
+    """
+    xi = np.asarray(xi, dtype=np.float64)
+    # Jr(xi) = Jl(-xi), and Jl(x)^-1 = [[Jl3^-1, -Jl3^-1 Q Jl3^-1], [0, Jl3^-1]] with
+    # Jl3 = Jl_SO3(-phi) = Jr_SO3(phi) and Q = Q(-rho, -phi).
+    Jinv = so3_right_jacobian_inv(xi[..., 3:])
+    Q = _q_matrix(-xi[..., :3], -xi[..., 3:])
+    out = np.zeros((*xi.shape[:-1], 6, 6))
+    out[..., :3, :3] = Jinv
+    out[..., 3:, 3:] = Jinv
+    out[..., :3, 3:] = -Jinv @ Q @ Jinv
+    return out
+
+
+def _v_matrix(phi: FloatArray) -> FloatArray:
+    _, a, b, *_ = _angle_coefficients(phi)
+    W = hat(phi)
+    return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+
+
+def _v_matrix_inv(phi: FloatArray) -> FloatArray:
+    _, _, _, c, *_ = _angle_coefficients(phi)
+    W = hat(phi)
+    return np.eye(3) - 0.5 * W + c[..., None, None] * (W @ W)
+
+
+def _as_batch(a: ArrayLike, width: int, name: str) -> FloatArray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise ValueError(f"{name} must have shape (n, {width}) or ({width},), got {arr.shape}")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class SE3:
+    """A batch of ``n`` rigid transforms ``(R, t)``.
+
+    Attributes
+    ----------
+    rotation : ndarray, shape (n, 3, 3)
+        Rotation matrices.
+    translation : ndarray, shape (n, 3)
+        Translations.
+
+    A single transform is a batch of one; indexing with an int keeps the batch dimension.
+    """
+
+    rotation: FloatArray
+    translation: FloatArray
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.rotation, dtype=np.float64)
+        t = np.asarray(self.translation, dtype=np.float64)
+        if R.ndim == 2:
+            R = R[None]
+        if t.ndim == 1:
+            t = t[None]
+        if R.shape[1:] != (3, 3) or t.shape[1:] != (3,) or R.shape[0] != t.shape[0]:
+            raise ValueError(
+                f"SE3 needs rotation (n, 3, 3) and translation (n, 3), got {R.shape} and {t.shape}"
+            )
+        object.__setattr__(self, "rotation", R)
+        object.__setattr__(self, "translation", t)
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def identity(cls, n: int = 1) -> SE3:
+        """``n`` identity transforms."""
+        return cls(np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), np.zeros((n, 3)))
+
+    @classmethod
+    def from_pos_quat(cls, position: ArrayLike, quat_xyzw: ArrayLike) -> SE3:
+        """From positions ``(n, 3)`` and quaternions ``(n, 4)`` (xyzw, any sign, any norm > 0)."""
+        p = _as_batch(position, 3, "position")
+        q = _as_batch(quat_xyzw, 4, "quat_xyzw")
+        if p.shape[0] != q.shape[0]:
+            raise ValueError(f"{p.shape[0]} positions but {q.shape[0]} quaternions")
+        return cls(Rotation.from_quat(q).as_matrix(), p)
+
+    @classmethod
+    def from_array(cls, poses: ArrayLike) -> SE3:
+        """From a pose array, shape (n, 7) or (7,), ``x y z qx qy qz qw``."""
+        a = _as_batch(poses, 7, "poses")
+        return cls.from_pos_quat(a[:, :3], a[:, 3:])
+
+    @classmethod
+    def from_matrix(cls, T: ArrayLike) -> SE3:
+        """From homogeneous matrices, shape (n, 4, 4) or (4, 4)."""
+        M = np.asarray(T, dtype=np.float64)
+        if M.ndim == 2:
+            M = M[None]
+        if M.shape[1:] != (4, 4):
+            raise ValueError(f"homogeneous matrices must be (n, 4, 4), got {M.shape}")
+        return cls(M[:, :3, :3].copy(), M[:, :3, 3].copy())
+
+    @classmethod
+    def concatenate(cls, batches: list[SE3]) -> SE3:
+        """One batch from several (an empty list gives an empty batch)."""
+        if not batches:
+            return cls(np.zeros((0, 3, 3)), np.zeros((0, 3)))
+        return cls(
+            np.concatenate([b.rotation for b in batches]),
+            np.concatenate([b.translation for b in batches]),
+        )
+
+    @classmethod
+    def exp(cls, xi: ArrayLike) -> SE3:
+        """Exponential map of tangent vectors, shape (n, 6) or (6,), (rho, phi) order."""
+        x = _as_batch(xi, 6, "xi")
+        rho, phi = x[:, :3], x[:, 3:]
+        R = Rotation.from_rotvec(phi).as_matrix()
+        t = np.einsum("nij,nj->ni", _v_matrix(phi), rho)
+        return cls(R, t)
+
+    # -- views -----------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self.rotation.shape[0])
+
+    def __getitem__(self, idx: int | slice | NDArray[np.intp] | NDArray[np.bool_]) -> SE3:
+        if isinstance(idx, int | np.integer):
+            i = int(idx)
+            idx = slice(i, i + 1 if i != -1 else None)
+        return SE3(self.rotation[idx], self.translation[idx])
+
+    def __repr__(self) -> str:
+        return f"SE3(n={len(self)})"
+
+    @property
+    def quat_xyzw(self) -> FloatArray:
+        """Unit quaternions ``(n, 4)``, xyzw, with ``qw >= 0``."""
+        return Rotation.from_matrix(self.rotation).as_quat(canonical=True)
+
+    def as_array(self) -> FloatArray:
+        """Pose array, shape (n, 7), ``x y z qx qy qz qw``."""
+        return np.concatenate([self.translation, self.quat_xyzw], axis=1)
+
+    def as_matrix(self) -> FloatArray:
+        """Homogeneous matrices, shape (n, 4, 4)."""
+        out = np.zeros((len(self), 4, 4))
+        out[:, :3, :3] = self.rotation
+        out[:, :3, 3] = self.translation
+        out[:, 3, 3] = 1.0
+        return out
+
+    # -- group operations ------------------------------------------------------------------------
+    def __matmul__(self, other: SE3) -> SE3:
+        """Composition ``self . other``; batches of equal length or of length one broadcast."""
+        R = self.rotation @ other.rotation
+        t = np.einsum("nij,nj->ni", self.rotation, other.translation) + self.translation
+        return SE3(R, t)
+
+    def inv(self) -> SE3:
+        """Inverse transforms."""
+        Rt = np.swapaxes(self.rotation, -1, -2)
+        return SE3(Rt, -np.einsum("nij,nj->ni", Rt, self.translation))
+
+    def act(self, points: ArrayLike) -> FloatArray:
+        """Transform points, shape (n, 3) or (3,), by each transform (broadcast as in ``@``)."""
+        p = _as_batch(points, 3, "points")
+        return np.einsum("nij,nj->ni", self.rotation, p) + self.translation
+
+    def log(self) -> FloatArray:
+        """Logarithm map, shape (n, 6), (rho, phi) order; the rotation angle lies in [0, pi]."""
+        phi = Rotation.from_matrix(self.rotation, assume_valid=True).as_rotvec()
+        rho = np.einsum("nij,nj->ni", _v_matrix_inv(phi), self.translation)
+        return np.concatenate([rho, phi], axis=1)
+
+    def adjoint(self) -> FloatArray:
+        """Adjoint matrices, shape (n, 6, 6): ``Ad(T) = [[R, hat(t) R], [0, R]]`` in (rho, phi)."""
+        R = self.rotation
+        out = np.zeros((len(self), 6, 6))
+        out[:, :3, :3] = R
+        out[:, 3:, 3:] = R
+        out[:, :3, 3:] = hat(self.translation) @ R
+        return out
+
+    def rotation_angle(self) -> FloatArray:
+        """Rotation angles in [0, pi], shape (n,)."""
+        cos = np.clip((np.trace(self.rotation, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+        return np.arccos(cos)
+
+
+def between(a: SE3, b: SE3) -> SE3:
+    """Relative transforms ``a^-1 . b``."""
+    return a.inv() @ b
+
+
+def interpolate(times: ArrayLike, poses: SE3, query: ArrayLike) -> SE3:
+    """Interpolate a pose sequence: linear in position, slerp in rotation.
+
+    Parameters
+    ----------
+    times : array-like, shape (n,)
+        Strictly increasing sample times, ``n >= 1``.
+    poses : SE3, length n
+        Samples. Quaternion signs play no role: rotations are interpolated as rotations.
+    query : array-like, shape (m,)
+        Query times inside ``[times[0], times[-1]]``.
+
+    Returns
+    -------
+    SE3, length m
+    """
+    t = np.asarray(times, dtype=np.float64)
+    q = np.asarray(query, dtype=np.float64)
+    if t.ndim != 1 or len(t) != len(poses):
+        raise ValueError(f"{len(poses)} poses need times of shape ({len(poses)},), got {t.shape}")
+    if len(t) and (q.min(initial=t[0]) < t[0] or q.max(initial=t[-1]) > t[-1]):
+        raise ValueError(f"query times must lie in [{t[0]}, {t[-1]}]")
+    if len(t) == 1:
+        m = len(q)
+        return SE3(np.repeat(poses.rotation, m, axis=0), np.repeat(poses.translation, m, axis=0))
+    pos = np.stack([np.interp(q, t, poses.translation[:, k]) for k in range(3)], axis=1)
+    rot = Slerp(t, Rotation.from_matrix(poses.rotation, assume_valid=True))(q)
+    return SE3(rot.as_matrix(), pos)

@@ -1,0 +1,292 @@
+"""Segmentation into reach / manipulation / retreat (paper §IV-B).
+
+A frame belongs to a manipulation when hand and object move together: the scalar product of
+their velocities exceeds ``delta_p`` (the paper's 0.002 m²/s²) and both move. Tracker noise at
+30 Hz makes finite differences useless, so the velocities are Savitzky–Golay derivatives on a
+uniform grid. The raw labels are then cleaned: hysteresis (a manipulation starts above
+``delta_p`` and lasts while the product stays above ``hysteresis * delta_p``), short
+interruptions are bridged, short manipulations dropped, and each manipulation's ends are
+refined to where the object actually starts and stops moving (a minimum-jerk motion starts so
+slowly that the bare threshold is crossed late).
+
+Frames before the first manipulation are ``reach``, after the last ``retreat``; between two
+manipulations the first half is ``retreat`` and the second half ``reach``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import savgol_filter
+
+from demo2robot.errors import InputError
+from demo2robot.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+REACH, MANIPULATION, RETREAT = "reach", "manipulation", "retreat"
+LABELS = (REACH, MANIPULATION, RETREAT)
+
+
+@dataclass(frozen=True)
+class SegmentOptions:
+    """Parameters of the segmentation.
+
+    Attributes
+    ----------
+    delta_p : float
+        Threshold on the scalar product of hand and object velocity, m²/s² (paper: 0.002).
+    min_speed : float
+        Both speeds must exceed this (m/s) for a frame to count as moving together.
+    hysteresis : float
+        A manipulation goes on while the product stays above ``hysteresis * delta_p``.
+    window : float
+        Length of the Savitzky–Golay window, seconds.
+    polyorder : int
+        Polynomial order of the Savitzky–Golay filter.
+    min_manipulation : float
+        Manipulations shorter than this (s) are dropped.
+    min_pause : float
+        Interruptions of a manipulation shorter than this (s) are bridged.
+    refine_ends : bool
+        Move each manipulation's ends to where the (smoothed) object leaves and reaches rest.
+    rest_tolerance : float or None
+        Distance (m) from the rest position within which the object counts as still; ``None``
+        picks ``max(1.5 mm, 4 x`` the smoothed object's jitter at rest``)``.
+    """
+
+    delta_p: float = 0.002
+    min_speed: float = 0.02
+    hysteresis: float = 0.5
+    window: float = 0.4
+    polyorder: int = 2
+    min_manipulation: float = 0.3
+    min_pause: float = 0.3
+    refine_ends: bool = True
+    rest_tolerance: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.delta_p <= 0 or self.min_speed < 0 or not 0 < self.hysteresis <= 1:
+            raise ValueError("need delta_p > 0, min_speed >= 0 and 0 < hysteresis <= 1")
+        if self.window <= 0 or self.polyorder < 1:
+            raise ValueError("need window > 0 and polyorder >= 1")
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """Labels of a time-matched hand/object pair.
+
+    Attributes
+    ----------
+    timestamps : ndarray, shape (n,)
+    labels : ndarray of str, shape (n,)
+        ``reach``, ``manipulation`` or ``retreat`` per frame.
+    hand_velocity, object_velocity : ndarray, shape (n, 3)
+        The smoothed velocities used (m/s).
+    score : ndarray, shape (n,)
+        Scalar product of the velocities (m²/s²).
+    """
+
+    timestamps: NDArray[np.float64]
+    labels: NDArray[np.str_]
+    hand_velocity: NDArray[np.float64] = field(repr=False)
+    object_velocity: NDArray[np.float64] = field(repr=False)
+    score: NDArray[np.float64] = field(repr=False)
+
+    @property
+    def manipulation_slices(self) -> list[slice]:
+        """Index ranges of the manipulation segments, in time order."""
+        return [slice(a, b) for a, b in _runs(self.labels == MANIPULATION)]
+
+    def intervals(self) -> list[tuple[str, int, int]]:
+        """All segments as ``(label, first_index, stop_index)`` in time order."""
+        out = []
+        change = np.flatnonzero(self.labels[1:] != self.labels[:-1]) + 1
+        bounds = [0, *change.tolist(), len(self.labels)]
+        for a, b in itertools.pairwise(bounds):
+            out.append((str(self.labels[a]), a, b))
+        return out
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each run of True in a boolean array."""
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    d = np.diff(m)
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def _uniform_grid(timestamps: NDArray[np.float64]) -> NDArray[np.float64]:
+    step = float(np.clip(np.median(np.diff(timestamps)), 1.0 / 240.0, 1.0 / 15.0))
+    n = max(int(np.floor((timestamps[-1] - timestamps[0]) / step)) + 1, 2)
+    return timestamps[0] + step * np.arange(n)
+
+
+def smooth_derivatives(
+    timestamps: NDArray[np.float64],
+    positions: NDArray[np.float64],
+    window: float = 0.4,
+    polyorder: int = 2,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Savitzky–Golay smoothed positions and velocities at irregular stamps.
+
+    The positions are resampled onto a uniform grid (median step), filtered there and
+    interpolated back.
+
+    Parameters
+    ----------
+    timestamps : ndarray, shape (n,)
+    positions : ndarray, shape (n, 3)
+    window : float
+        Filter window in seconds.
+    polyorder : int
+
+    Returns
+    -------
+    smoothed : ndarray, shape (n, 3)
+    velocity : ndarray, shape (n, 3)
+    """
+    grid = _uniform_grid(timestamps)
+    step = grid[1] - grid[0]
+    wl = round(window / step) | 1
+    wl = max(wl, polyorder + 2 | 1)
+    if wl > len(grid):
+        wl = len(grid) if len(grid) % 2 else len(grid) - 1
+    p = np.stack([np.interp(grid, timestamps, positions[:, k]) for k in range(3)], axis=1)
+    order = min(polyorder, wl - 1)
+    sm = savgol_filter(p, wl, order, axis=0, mode="interp")
+    vel = savgol_filter(p, wl, order, deriv=1, delta=step, axis=0, mode="interp")
+    back = np.stack(
+        [
+            np.stack([np.interp(timestamps, grid, a[:, k]) for k in range(3)], axis=1)
+            for a in (sm, vel)
+        ]
+    )
+    return back[0], back[1]
+
+
+def _hysteresis(score: NDArray[np.float64], high: float, low: float, gate: NDArray[np.bool_]):
+    """Runs where ``score > low`` (and gate) that contain at least one ``score > high``."""
+    keep = np.zeros(score.shape, dtype=bool)
+    for a, b in _runs((score > low) & gate):
+        if (score[a:b] > high).any():
+            keep[a:b] = True
+    return keep
+
+
+def _refine(
+    t: NDArray[np.float64],
+    obj_smooth: NDArray[np.float64],
+    runs: list[tuple[int, int]],
+    tolerance: float | None,
+) -> list[tuple[int, int]]:
+    """Move run ends outwards to where the smoothed object leaves / reaches rest."""
+    out: list[tuple[int, int]] = []
+    for k, (a, b) in enumerate(runs):
+        lo_bound = out[-1][1] if out else 0
+        hi_bound = runs[k + 1][0] if k + 1 < len(runs) else len(t)
+        a = _rest_edge(t, obj_smooth, a, lo_bound, tolerance, direction=-1)
+        b = _rest_edge(t, obj_smooth, b - 1, hi_bound - 1, tolerance, direction=+1) + 1
+        out.append((a, b))
+    return out
+
+
+def _rest_edge(
+    t: NDArray[np.float64],
+    p: NDArray[np.float64],
+    edge: int,
+    bound: int,
+    tolerance: float | None,
+    direction: int,
+) -> int:
+    """From ``edge`` walk towards ``bound`` until the object is within tolerance of its rest."""
+    # rest window: 0.3 .. 1.0 s beyond the edge, clipped to the bound
+    if direction < 0:
+        sel = np.flatnonzero((t <= t[edge] - 0.3) & (t >= t[edge] - 1.0))
+        sel = sel[sel >= bound]
+    else:
+        sel = np.flatnonzero((t >= t[edge] + 0.3) & (t <= t[edge] + 1.0))
+        sel = sel[sel <= bound]
+    if len(sel) < 5:
+        return edge
+    rest = np.median(p[sel], axis=0)
+    jitter = float(np.median(np.linalg.norm(p[sel] - rest, axis=1)))
+    tol = tolerance if tolerance is not None else max(0.0015, 4.0 * jitter)
+    i = edge
+    while i != bound and np.linalg.norm(p[i + direction] - rest) > tol:
+        i += direction
+    # i is the last frame (walking outwards) still away from rest
+    return i
+
+
+def segment(
+    hand: Trajectory, obj: Trajectory, options: SegmentOptions | None = None
+) -> Segmentation:
+    """Label a time-matched hand/object pair.
+
+    Parameters
+    ----------
+    hand, obj : Trajectory
+        On the same timeline (see :func:`demo2robot.align.match`).
+    options : SegmentOptions, optional
+
+    Returns
+    -------
+    Segmentation
+
+    Raises
+    ------
+    InputError
+        When no manipulation is found (hand and object never move together).
+    """
+    opt = options or SegmentOptions()
+    t = hand.timestamps
+    if len(obj) != len(hand) or not np.array_equal(obj.timestamps, t):
+        raise ValueError("hand and object must be time-matched (same timestamps)")
+    if len(t) < 3:
+        raise InputError(f"too few poses to segment ({len(t)})", hand.name or None)
+    _, vh = smooth_derivatives(t, hand.positions, opt.window, opt.polyorder)
+    po, vo = smooth_derivatives(t, obj.positions, opt.window, opt.polyorder)
+    score = np.einsum("ij,ij->i", vh, vo)
+    moving = (np.linalg.norm(vh, axis=1) > opt.min_speed) & (
+        np.linalg.norm(vo, axis=1) > opt.min_speed
+    )
+    raw = _hysteresis(score, opt.delta_p, opt.hysteresis * opt.delta_p, moving)
+    runs = _runs(raw)
+    # bridge short pauses, then drop short manipulations
+    merged: list[tuple[int, int]] = []
+    for a, b in runs:
+        if merged and t[a] - t[merged[-1][1] - 1] < opt.min_pause:
+            merged[-1] = (merged[-1][0], b)
+        else:
+            merged.append((a, b))
+    runs = [(a, b) for a, b in merged if t[b - 1] - t[a] >= opt.min_manipulation]
+    if not runs:
+        raise InputError(
+            "no manipulation found: hand and object never move together "
+            f"(max v_hand.v_object = {float(score.max(initial=0.0)):.2g} m²/s², "
+            f"delta_p = {opt.delta_p:g})",
+            hand.name or None,
+        )
+    if opt.refine_ends:
+        runs = _refine(t, po, runs, opt.rest_tolerance)
+    labels = np.full(len(t), REACH, dtype="<U12")
+    for k, (a, b) in enumerate(runs):
+        labels[a:b] = MANIPULATION
+        nxt = runs[k + 1][0] if k + 1 < len(runs) else len(t)
+        if k + 1 < len(runs):
+            mid = b + (nxt - b) // 2
+            labels[b:mid] = RETREAT
+        else:
+            labels[b:] = RETREAT
+    log.info(
+        "segmentation: %s",
+        ", ".join(
+            f"{lab} {t[a] - t[0]:.2f}-{t[b - 1] - t[0]:.2f} s"
+            for lab, a, b in Segmentation(t, labels, vh, vo, score).intervals()
+        ),
+    )
+    return Segmentation(t, labels, vh, vo, score)

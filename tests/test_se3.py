@@ -1,0 +1,139 @@
+"""Group axioms, round trips and Jacobians of the SE(3) module, over random batches."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from demo2robot.se3 import SE3, hat, interpolate, right_jacobian_inv, so3_right_jacobian
+
+finite = st.floats(-3.0, 3.0, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def tangents(draw, n=None, max_angle=3.0):
+    size = draw(st.integers(1, 8)) if n is None else n
+    xi = draw(arrays(np.float64, (size, 6), elements=finite))
+    ang = np.linalg.norm(xi[:, 3:], axis=1, keepdims=True)
+    # keep rotation angles below max_angle (log is ambiguous at pi)
+    xi[:, 3:] *= np.minimum(1.0, max_angle / np.maximum(ang, 1e-300))
+    # sometimes exercise the small-angle branch
+    if draw(st.booleans()):
+        xi[:, 3:] *= 1e-5
+    return xi
+
+
+@st.composite
+def pose_batches(draw, n=None):
+    xi = draw(tangents(n))
+    return SE3.exp(xi)
+
+
+def assert_same(a: SE3, b: SE3, tol=1e-9):
+    np.testing.assert_allclose(a.rotation, b.rotation, atol=tol)
+    np.testing.assert_allclose(a.translation, b.translation, atol=tol)
+
+
+@given(tangents())
+def test_exp_log_round_trip(xi):
+    np.testing.assert_allclose(SE3.exp(xi).log(), xi, atol=1e-9)
+
+
+@given(pose_batches())
+def test_log_exp_round_trip(T):
+    assert_same(SE3.exp(T.log()), T)
+
+
+@given(pose_batches())
+def test_inverse_and_identity(T):
+    n = len(T)
+    assert_same(T @ T.inv(), SE3.identity(n))
+    assert_same(T.inv() @ T, SE3.identity(n))
+    assert_same(T @ SE3.identity(n), T)
+    assert_same(T.inv().inv(), T)
+
+
+@given(st.integers(1, 6).flatmap(lambda n: st.tuples(*[pose_batches(n)] * 3)))
+def test_associativity_and_inverse_of_product(abc):
+    a, b, c = abc
+    assert_same((a @ b) @ c, a @ (b @ c))
+    assert_same((a @ b).inv(), b.inv() @ a.inv())
+
+
+@given(pose_batches(), arrays(np.float64, (3,), elements=finite))
+def test_matrix_and_array_round_trips(T, p):
+    assert_same(SE3.from_matrix(T.as_matrix()), T)
+    assert_same(SE3.from_array(T.as_array()), T)
+    # acting on points agrees with the homogeneous matrix
+    hp = T.as_matrix() @ np.append(p, 1.0)
+    np.testing.assert_allclose(T.act(np.broadcast_to(p, (len(T), 3))), hp[:, :3], atol=1e-9)
+
+
+@given(pose_batches(), st.lists(st.booleans(), min_size=8, max_size=8))
+def test_quaternion_sign_flips_are_the_same_pose(T, flips):
+    q = T.quat_xyzw
+    sign = np.where(np.array(flips[: len(T)]), -1.0, 1.0)[:, None]
+    assert_same(SE3.from_pos_quat(T.translation, q * sign), T)
+    assert (T.quat_xyzw[:, 3] >= 0).all()
+
+
+@given(pose_batches(), tangents())
+def test_adjoint_moves_tangents_across(T, xi):
+    xi = xi[: len(T)] if len(xi) >= len(T) else np.resize(xi, (len(T), 6))
+    lhs = T @ SE3.exp(xi) @ T.inv()
+    rhs = SE3.exp(np.einsum("nij,nj->ni", T.adjoint(), xi))
+    assert_same(lhs, rhs, tol=1e-8)
+
+
+@settings(max_examples=50)
+@given(tangents(max_angle=2.5))
+def test_right_jacobian_inverse_matches_finite_differences(xi):
+    eps = 1e-6
+    J = right_jacobian_inv(xi)
+    base = SE3.exp(xi)
+    for k in range(6):
+        d = np.zeros((len(xi), 6))
+        d[:, k] = eps
+        plus = (base @ SE3.exp(d)).log()
+        minus = (base @ SE3.exp(-d)).log()
+        np.testing.assert_allclose((plus - minus) / (2 * eps), J[:, :, k], atol=2e-6)
+
+
+@given(arrays(np.float64, (4, 3), elements=finite))
+def test_so3_right_jacobian(phi):
+    # Exp(phi + d) ~= Exp(phi) Exp(Jr(phi) d)
+    eps = 1e-6
+    Jr = so3_right_jacobian(phi)
+    for k in range(3):
+        d = np.zeros(3)
+        d[k] = eps
+        lhs = Rotation.from_rotvec(phi + d)
+        rhs = Rotation.from_rotvec(phi) * Rotation.from_rotvec(Jr[:, :, k] * eps)
+        np.testing.assert_allclose(lhs.as_matrix(), rhs.as_matrix(), atol=1e-10)
+
+
+def test_hat_is_cross_product():
+    a, b = np.array([1.0, -2.0, 0.5]), np.array([0.3, 0.1, -4.0])
+    np.testing.assert_allclose(hat(a) @ b, np.cross(a, b))
+
+
+@given(pose_batches(2), st.floats(0.0, 1.0), st.booleans())
+def test_interpolation_ends_midpoint_and_sign_flips(T, s, flip):
+    # end points reproduced, and a sign-flipped second sample interpolates the same
+    times = np.array([0.0, 2.0])
+    q = T.quat_xyzw
+    if flip:
+        q[1] *= -1.0
+    T2 = SE3.from_pos_quat(T.translation, q)
+    out = interpolate(times, T2, np.array([0.0, 2.0 * s, 2.0]))
+    assert_same(out[0], T[0])
+    assert_same(out[2], T[1])
+    # positions are linear
+    np.testing.assert_allclose(
+        out.translation[1], (1 - s) * T.translation[0] + s * T.translation[1], atol=1e-9
+    )
+    # the rotation lies on the geodesic: angle from the start is s times the full angle
+    full = (T[0].inv() @ T[1]).rotation_angle()[0]
+    part = (T[0].inv() @ out[1]).rotation_angle()[0]
+    np.testing.assert_allclose(part, s * full, atol=1e-6)

@@ -1,0 +1,217 @@
+"""The correction solver on tiny graphs with known optima, and its derivatives."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from demo2robot.correct import (
+    ChainEdges,
+    CorrectionProblem,
+    GraspEdges,
+    State,
+    UnaryEdges,
+    evaluate_cost,
+    solve,
+)
+from demo2robot.correct.solver import SolverOptions, linearize
+from demo2robot.se3 import SE3
+
+EYE6 = np.eye(6)
+# tight enough that the linear convergence of Gauss-Newton on a non-zero-residual problem
+# reaches 1e-10 in the vertex values
+TIGHT = SolverOptions(relative_tolerance=1e-15, max_iterations=100)
+
+
+def translations(*ts):
+    return SE3(np.broadcast_to(np.eye(3), (len(ts), 3, 3)).copy(), np.array(ts, dtype=float))
+
+
+def rotations_z(*angles):
+    return SE3(
+        Rotation.from_euler("z", np.array(angles)[:, None]).as_matrix(), np.zeros((len(angles), 3))
+    )
+
+
+def static_chain(n):
+    """An object chain that contributes nothing: at the identity, measured there."""
+    ident = SE3.identity(n)
+    return (
+        UnaryEdges(np.arange(n), ident, np.broadcast_to(EYE6, (n, 6, 6)).copy()),
+        ChainEdges(SE3.identity(n - 1), np.broadcast_to(EYE6, (n - 1, 6, 6)).copy()),
+    )
+
+
+def no_grasps():
+    return SE3.concatenate([]), GraspEdges(
+        np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 6, 6))
+    )
+
+
+def two_pose_problem(z0: SE3, z1: SE3, z01: SE3, start: SE3) -> CorrectionProblem:
+    obj_prior, obj_chain = static_chain(2)
+    grasp, gedges = no_grasps()
+    return CorrectionProblem(
+        hand=start,
+        obj=SE3.identity(2),
+        grasp=grasp,
+        hand_prior=UnaryEdges(np.arange(2), SE3.concatenate([z0, z1]), np.stack([EYE6, EYE6])),
+        object_prior=obj_prior,
+        hand_smooth=ChainEdges(z01, EYE6[None].copy()),
+        object_smooth=obj_chain,
+        grasp_edges=gedges,
+    )
+
+
+def test_two_pose_graph_translation():
+    # min x0^2 + (x1 - 1)^2 + (x1 - x0 - 2)^2  ->  x0 = -1/3, x1 = 4/3, cost 1/2 * 3 * (1/3)^2
+    p = two_pose_problem(
+        translations([0, 0, 0]),
+        translations([1, 0, 0]),
+        translations([2, 0, 0]),
+        start=translations([0.3, -0.2, 0.1], [0.5, 0.4, -0.3]),
+    )
+    state, summary = solve(p, TIGHT)
+    np.testing.assert_allclose(state.hand.translation[:, 0], [-1 / 3, 4 / 3], atol=1e-9)
+    np.testing.assert_allclose(state.hand.translation[:, 1:], 0.0, atol=1e-9)
+    np.testing.assert_allclose(
+        state.hand.rotation, np.broadcast_to(np.eye(3), (2, 3, 3)), atol=1e-9
+    )
+    assert summary.final_cost == pytest.approx(1 / 6, rel=1e-9)
+    assert summary.initial_cost > summary.final_cost
+    assert summary.converged
+
+
+def test_two_pose_graph_rotation():
+    # the same problem in the angle about z: theta0 = -0.1, theta1 = 0.4
+    p = two_pose_problem(
+        rotations_z(0.0), rotations_z(0.3), rotations_z(0.6), rotations_z(0.2, -0.1)
+    )
+    state, summary = solve(p, TIGHT)
+    angles = Rotation.from_matrix(state.hand.rotation).as_euler("xyz")
+    np.testing.assert_allclose(angles[:, 2], [-0.1, 0.4], atol=1e-9)
+    np.testing.assert_allclose(angles[:, :2], 0.0, atol=1e-9)
+    assert summary.final_cost == pytest.approx(0.5 * 3 * 0.1**2, rel=1e-9)
+
+
+def test_three_pose_graph_with_grasp():
+    """Hand, object and grasp vertex of one frame plus a second frame; translations only.
+
+    All measurements are translations along x. Then no rotation lowers the cost to first
+    order (the lever arms are parallel to the residuals), the rotations stay at the identity,
+    and the optimum is the solution of an ordinary linear least-squares problem in the x
+    coordinates, computed here independently.
+    """
+    zh = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    zo = np.array([[0.5, 0.0, 0.0], [1.2, 0.0, 0.0]])
+    wh, wo, wg, ws = 1.0, 2.0, 3.0, 0.5
+    obj_init = translations(*zo)
+    hand_init = translations(*zh)
+    problem = CorrectionProblem(
+        hand=hand_init,
+        obj=obj_init,
+        grasp=translations([0.0, 0.0, 0.0]),
+        hand_prior=UnaryEdges(np.arange(2), hand_init, np.stack([wh * EYE6] * 2)),
+        object_prior=UnaryEdges(np.arange(2), obj_init, np.stack([wo * EYE6] * 2)),
+        hand_smooth=ChainEdges(translations(zh[1] - zh[0]), ws * EYE6[None]),
+        object_smooth=ChainEdges(translations(zo[1] - zo[0]), ws * EYE6[None]),
+        grasp_edges=GraspEdges(np.arange(2), np.zeros(2, np.intp), np.stack([wg * EYE6] * 2)),
+    )
+    state, summary = solve(problem, TIGHT)
+    # unknowns per axis: h0 h1 o0 o1 g ; rows are whitened residuals
+    rows, rhs = [], []
+
+    def row(coeffs, value, w):
+        rows.append(w * np.array(coeffs, dtype=float))
+        rhs.append(w * value)
+
+    for ax in range(1):
+        row([1, 0, 0, 0, 0], zh[0, ax], wh)
+        row([0, 1, 0, 0, 0], zh[1, ax], wh)
+        row([0, 0, 1, 0, 0], zo[0, ax], wo)
+        row([0, 0, 0, 1, 0], zo[1, ax], wo)
+        row([-1, 1, 0, 0, 0], zh[1, ax] - zh[0, ax], ws)
+        row([0, 0, -1, 1, 0], zo[1, ax] - zo[0, ax], ws)
+        row([1, 0, -1, 0, -1], 0.0, wg)
+        row([0, 1, 0, -1, -1], 0.0, wg)
+        x = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
+        np.testing.assert_allclose(state.hand.translation[:, ax], x[:2], atol=1e-9)
+        np.testing.assert_allclose(state.obj.translation[:, ax], x[2:4], atol=1e-9)
+        np.testing.assert_allclose(state.grasp.translation[0, ax], x[4], atol=1e-9)
+    for X in (state.hand, state.obj, state.grasp):
+        np.testing.assert_allclose(X.translation[:, 1:], 0.0, atol=1e-9)
+        np.testing.assert_allclose(
+            X.rotation, np.broadcast_to(np.eye(3), X.rotation.shape), atol=1e-9
+        )
+    assert summary.final_cost < summary.initial_cost
+
+
+def random_problem(rng, n=12, k=2, scale=0.3):
+    """A random graph with rotations, two manipulation segments and an unobserved gap."""
+
+    def rand_poses(m, s=scale):
+        return SE3.exp(rng.normal(scale=s, size=(m, 6)))
+
+    H, O = rand_poses(n), rand_poses(n)
+    hand_obs = np.setdiff1d(np.arange(n), [4, 5, 6])
+    segs = [np.arange(2, 6), np.arange(8, 11)]
+    gidx = np.concatenate(segs)
+    gseg = np.concatenate([np.full(len(s), i) for i, s in enumerate(segs)])
+
+    def infos(m):
+        A = rng.normal(size=(m, 6, 6)) * 0.3 + np.eye(6) * 2.0
+        return np.triu(A)  # any square root of a positive definite information
+
+    return CorrectionProblem(
+        hand=H,
+        obj=O,
+        grasp=rand_poses(k),
+        hand_prior=UnaryEdges(hand_obs, rand_poses(len(hand_obs)), infos(len(hand_obs))),
+        object_prior=UnaryEdges(np.arange(n), rand_poses(n), infos(n)),
+        hand_smooth=ChainEdges(rand_poses(n - 1, 0.1), infos(n - 1)),
+        object_smooth=ChainEdges(rand_poses(n - 1, 0.1), infos(n - 1)),
+        grasp_edges=GraspEdges(gidx, gseg.astype(np.intp), infos(len(gidx))),
+    )
+
+
+def _perturbed(state: State, which: str, i: int, d: np.ndarray) -> State:
+    parts = {"hand": state.hand, "obj": state.obj, "grasp": state.grasp}
+    X = parts[which]
+    delta = np.zeros((len(X), 6))
+    delta[i] = d
+    parts[which] = X @ SE3.exp(delta)
+    return State(parts["hand"], parts["obj"], parts["grasp"])
+
+
+def test_gradient_matches_finite_differences_of_the_cost():
+    rng = np.random.default_rng(3)
+    p = random_problem(rng)
+    state = State(p.hand, p.obj, p.grasp)
+    lin = linearize(p, state)
+    assert lin.cost == pytest.approx(evaluate_cost(p, state), rel=1e-12)
+    eps = 1e-6
+    for which, grad in (("hand", lin.bx[:, :6]), ("obj", lin.bx[:, 6:]), ("grasp", lin.bg)):
+        for i in range(len(grad)):
+            for k in range(6):
+                d = np.zeros(6)
+                d[k] = eps
+                fd = (
+                    evaluate_cost(p, _perturbed(state, which, i, d))
+                    - evaluate_cost(p, _perturbed(state, which, i, -d))
+                ) / (2 * eps)
+                assert fd == pytest.approx(grad[i, k], rel=1e-5, abs=1e-5), (which, i, k)
+
+
+def test_optimum_is_stationary_and_lower_than_neighbours():
+    rng = np.random.default_rng(7)
+    p = random_problem(rng)
+    state, summary = solve(p, TIGHT)
+    assert summary.converged
+    lin = linearize(p, state)
+    assert np.abs(lin.bx).max() < 1e-7 and np.abs(lin.bg).max() < 1e-7
+    for _ in range(20):
+        which = ["hand", "obj", "grasp"][rng.integers(3)]
+        n = len(getattr(state, which))
+        d = rng.normal(scale=1e-3, size=6)
+        assert (
+            evaluate_cost(p, _perturbed(state, which, int(rng.integers(n)), d)) > summary.final_cost
+        )
