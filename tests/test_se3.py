@@ -137,3 +137,25 @@ def test_interpolation_ends_midpoint_and_sign_flips(T, s, flip):
     full = (T[0].inv() @ T[1]).rotation_angle()[0]
     part = (T[0].inv() @ out[1]).rotation_angle()[0]
     np.testing.assert_allclose(part, s * full, atol=1e-6)
+
+
+@given(tangents(max_angle=0.299))
+def test_series_and_closed_form_inverse_jacobians_agree(xi):
+    from demo2robot.se3 import _right_jacobian_inv_closed, _right_jacobian_inv_series
+
+    scale = 1.0 + np.abs(xi[:, :3]).max()
+    np.testing.assert_allclose(
+        _right_jacobian_inv_series(xi), _right_jacobian_inv_closed(xi), atol=1e-11 * scale
+    )
+
+
+@given(tangents(), arrays(np.float64, (8, 6), elements=finite))
+def test_inverse_jacobian_transpose_apply(xi, v):
+    from demo2robot.se3 import right_jacobian_inv_transpose_apply
+
+    v = v[: len(xi)] if len(v) >= len(xi) else np.resize(v, (len(xi), 6))
+    expected = np.einsum("mji,mj->mi", right_jacobian_inv(xi), v)
+    scale = 1.0 + np.abs(xi).max() * np.abs(v).max()
+    np.testing.assert_allclose(
+        right_jacobian_inv_transpose_apply(xi, v), expected, atol=1e-10 * scale
+    )

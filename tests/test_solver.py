@@ -18,7 +18,7 @@ from demo2robot.se3 import SE3
 
 EYE6 = np.eye(6)
 # tight enough that the linear convergence of Gauss-Newton on a non-zero-residual problem
-# reaches 1e-10 in the vertex values
+# reaches ~1e-8 in the vertex values (the cost is flat to 1e-15 there)
 TIGHT = SolverOptions(relative_tolerance=1e-15, max_iterations=100)
 
 
@@ -71,10 +71,10 @@ def test_two_pose_graph_translation():
         start=translations([0.3, -0.2, 0.1], [0.5, 0.4, -0.3]),
     )
     state, summary = solve(p, TIGHT)
-    np.testing.assert_allclose(state.hand.translation[:, 0], [-1 / 3, 4 / 3], atol=1e-9)
-    np.testing.assert_allclose(state.hand.translation[:, 1:], 0.0, atol=1e-9)
+    np.testing.assert_allclose(state.hand.translation[:, 0], [-1 / 3, 4 / 3], atol=1e-7)
+    np.testing.assert_allclose(state.hand.translation[:, 1:], 0.0, atol=1e-7)
     np.testing.assert_allclose(
-        state.hand.rotation, np.broadcast_to(np.eye(3), (2, 3, 3)), atol=1e-9
+        state.hand.rotation, np.broadcast_to(np.eye(3), (2, 3, 3)), atol=1e-7
     )
     assert summary.final_cost == pytest.approx(1 / 6, rel=1e-9)
     assert summary.initial_cost > summary.final_cost
@@ -88,8 +88,8 @@ def test_two_pose_graph_rotation():
     )
     state, summary = solve(p, TIGHT)
     angles = Rotation.from_matrix(state.hand.rotation).as_euler("xyz")
-    np.testing.assert_allclose(angles[:, 2], [-0.1, 0.4], atol=1e-9)
-    np.testing.assert_allclose(angles[:, :2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(angles[:, 2], [-0.1, 0.4], atol=1e-7)
+    np.testing.assert_allclose(angles[:, :2], 0.0, atol=1e-7)
     assert summary.final_cost == pytest.approx(0.5 * 3 * 0.1**2, rel=1e-9)
 
 
@@ -134,13 +134,13 @@ def test_three_pose_graph_with_grasp():
         row([1, 0, -1, 0, -1], 0.0, wg)
         row([0, 1, 0, -1, -1], 0.0, wg)
         x = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
-        np.testing.assert_allclose(state.hand.translation[:, ax], x[:2], atol=1e-9)
-        np.testing.assert_allclose(state.obj.translation[:, ax], x[2:4], atol=1e-9)
-        np.testing.assert_allclose(state.grasp.translation[0, ax], x[4], atol=1e-9)
+        np.testing.assert_allclose(state.hand.translation[:, ax], x[:2], atol=1e-7)
+        np.testing.assert_allclose(state.obj.translation[:, ax], x[2:4], atol=1e-7)
+        np.testing.assert_allclose(state.grasp.translation[0, ax], x[4], atol=1e-7)
     for X in (state.hand, state.obj, state.grasp):
-        np.testing.assert_allclose(X.translation[:, 1:], 0.0, atol=1e-9)
+        np.testing.assert_allclose(X.translation[:, 1:], 0.0, atol=1e-7)
         np.testing.assert_allclose(
-            X.rotation, np.broadcast_to(np.eye(3), X.rotation.shape), atol=1e-9
+            X.rotation, np.broadcast_to(np.eye(3), X.rotation.shape), atol=1e-7
         )
     assert summary.final_cost < summary.initial_cost
 

@@ -115,19 +115,25 @@ def _q_matrix(rho: FloatArray, phi: FloatArray) -> FloatArray:
     return 0.5 * Rh + b_ * (PR + RP + PRP) + d_ * (PPR + RPP - 3.0 * PRP) + e_ * (PRP @ P + P @ PRP)
 
 
-def right_jacobian_inv(xi: ArrayLike) -> FloatArray:
-    """Inverse right Jacobian of SE(3) in (rho, phi) order.
-
-    Parameters
-    ----------
-    xi : array-like, shape (..., 6)
-
-    Returns
-    -------
-    ndarray, shape (..., 6, 6)
-        ``Log(Exp(xi) @ Exp(d)) = xi + right_jacobian_inv(xi) @ d + O(|d|^2)``.
-    """
+def ad(xi: ArrayLike) -> FloatArray:
+    """The small adjoint ``ad(xi) = [[hat(phi), hat(rho)], [0, hat(phi)]]``, shape (..., 6, 6)."""
     xi = np.asarray(xi, dtype=np.float64)
+    out = np.zeros((*xi.shape[:-1], 6, 6))
+    P = hat(xi[..., 3:])
+    out[..., :3, :3] = P
+    out[..., 3:, 3:] = P
+    out[..., :3, 3:] = hat(xi[..., :3])
+    return out
+
+
+#: Below this rotation angle (rad) the inverse Jacobian is summed as a series (relative
+#: truncation error below 1e-12).
+_SERIES_ANGLE = 0.3
+# Jr^-1(xi) = sum_k B_k / k! (-ad xi)^k with the Bernoulli numbers B_k (B_1 = -1/2)
+_B2, _B4, _B6, _B8 = 1.0 / 12.0, -1.0 / 720.0, 1.0 / 30240.0, -1.0 / 1209600.0
+
+
+def _right_jacobian_inv_closed(xi: FloatArray) -> FloatArray:
     # Jr(xi) = Jl(-xi), and Jl(x)^-1 = [[Jl3^-1, -Jl3^-1 Q Jl3^-1], [0, Jl3^-1]] with
     # Jl3 = Jl_SO3(-phi) = Jr_SO3(phi) and Q = Q(-rho, -phi).
     Jinv = so3_right_jacobian_inv(xi[..., 3:])
@@ -139,16 +145,122 @@ def right_jacobian_inv(xi: ArrayLike) -> FloatArray:
     return out
 
 
-def _v_matrix(phi: FloatArray) -> FloatArray:
-    _, a, b, *_ = _angle_coefficients(phi)
-    W = hat(phi)
-    return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+def _right_jacobian_inv_series(xi: FloatArray) -> FloatArray:
+    A = ad(xi)
+    A2 = A @ A
+    S = A2 @ (_B6 * np.eye(6) + _B8 * A2)
+    S = A2 @ (_B4 * np.eye(6) + S)
+    S = A2 @ (_B2 * np.eye(6) + S)
+    return np.eye(6) + 0.5 * A + S
 
 
-def _v_matrix_inv(phi: FloatArray) -> FloatArray:
-    _, _, _, c, *_ = _angle_coefficients(phi)
-    W = hat(phi)
-    return np.eye(3) - 0.5 * W + c[..., None, None] * (W @ W)
+def right_jacobian_inv(xi: ArrayLike) -> FloatArray:
+    """Inverse right Jacobian of SE(3) in (rho, phi) order.
+
+    Parameters
+    ----------
+    xi : array-like, shape (m, 6) or (6,)
+
+    Returns
+    -------
+    ndarray, shape (m, 6, 6) (or (6, 6))
+        ``Log(Exp(xi) @ Exp(d)) = xi + right_jacobian_inv(xi) @ d + O(|d|^2)``.
+
+    Notes
+    -----
+    Rotation angles below 0.3 rad use the Bernoulli series of ``Jr^-1`` in ``ad(xi)`` up to
+    the 8th power (relative truncation error below 1e-12, and four 6x6 products instead of the
+    closed form's dozen 3x3 ones); larger angles the closed form.
+    """
+    x = np.asarray(xi, dtype=np.float64)
+    if x.ndim == 1:
+        return right_jacobian_inv(x[None])[0]
+    theta = np.linalg.norm(x[:, 3:], axis=1)
+    # the series also converges in the translation part for any rho: ad's eigenvalues are
+    # 0 and +-i theta, so only the angle bounds the truncation error
+    large = theta >= _SERIES_ANGLE
+    if not large.any():
+        return _right_jacobian_inv_series(x)
+    out = np.empty((len(x), 6, 6))
+    out[~large] = _right_jacobian_inv_series(x[~large])
+    out[large] = _right_jacobian_inv_closed(x[large])
+    return out
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross products of (n, 3) arrays (faster than ``np.cross`` for small rows)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def _ad_transpose_apply(xi: FloatArray, v: FloatArray) -> FloatArray:
+    """``ad(xi)^T v`` row-wise: ``[v1 x phi, v1 x rho + v2 x phi]``."""
+    rho, phi = xi[:, :3], xi[:, 3:]
+    v1, v2 = v[:, :3], v[:, 3:]
+    return np.concatenate([_cross(v1, phi), _cross(v1, rho) + _cross(v2, phi)], axis=1)
+
+
+def right_jacobian_inv_transpose_apply(xi: ArrayLike, v: ArrayLike) -> FloatArray:
+    """``Jr^-1(xi)^T v`` row-wise without forming the matrices, shapes (m, 6).
+
+    Sums the Bernoulli series in ``ad(xi)^T`` (as :func:`right_jacobian_inv`) up to the
+    power whose successor is below 1e-14 for the largest ``|xi|`` of the batch (the 4th for
+    typical residuals of a few millimetres and degrees); rows whose rotation angle is 0.3 rad
+    or more use the closed-form matrix.
+    """
+    x = np.asarray(xi, dtype=np.float64)
+    u = np.asarray(v, dtype=np.float64)
+    large = np.linalg.norm(x[:, 3:], axis=1) >= _SERIES_ANGLE
+    small = ~large
+    # |ad(xi)| <= |rho| + |phi|: the first omitted term bounds the truncation error
+    bound = float(
+        np.max(
+            np.linalg.norm(x[small, :3], axis=1) + np.linalg.norm(x[small, 3:], axis=1), initial=0.0
+        )
+    )
+    coefs = [_B2]
+    for c, k in ((_B4, 4), (_B6, 6), (_B8, 8)):
+        if abs(c) * bound**k < 1e-14:
+            break
+        coefs.append(c)
+    # Horner in A = ad^T: v + A v / 2 + A^2 (B2 v + A^2 (B4 v + A^2 (...)))
+    acc = coefs[-1] * u
+    for c in reversed(coefs[:-1]):
+        acc = c * u + _ad_transpose_apply(x, _ad_transpose_apply(x, acc))
+    out = u + 0.5 * _ad_transpose_apply(x, u) + _ad_transpose_apply(x, _ad_transpose_apply(x, acc))
+    if large.any():
+        J = _right_jacobian_inv_closed(x[large])
+        out[large] = np.einsum("mji,mj->mi", J, u[large])
+    return out
+
+
+#: Above this rotation angle the axis is taken from the symmetric part (scipy) instead.
+_LOG_FALLBACK_ANGLE = 2.5
+
+
+def so3_log(R: ArrayLike) -> FloatArray:
+    """Rotation vectors of rotation matrices, shape (n, 3) from (n, 3, 3); angles in [0, pi].
+
+    The skew part gives the axis accurately up to ``_LOG_FALLBACK_ANGLE``; closer to pi the
+    rotation goes through :meth:`scipy.spatial.transform.Rotation.as_rotvec`.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    v = 0.5 * np.stack(
+        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1
+    )
+    cos = 0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0)
+    sin = np.linalg.norm(v, axis=1)
+    theta = np.arctan2(sin, cos)
+    small = sin < 1e-6
+    scale = np.where(small, 1.0 + theta * theta / 6.0, theta / np.where(small, 1.0, sin))
+    phi = scale[:, None] * v
+    far = theta > _LOG_FALLBACK_ANGLE
+    if far.any():
+        phi[far] = Rotation.from_matrix(R[far]).as_rotvec()
+    return phi
 
 
 def _as_batch(a: ArrayLike, width: int, name: str) -> FloatArray:
@@ -237,8 +349,18 @@ class SE3:
         """Exponential map of tangent vectors, shape (n, 6) or (6,), (rho, phi) order."""
         x = _as_batch(xi, 6, "xi")
         rho, phi = x[:, :3], x[:, 3:]
-        R = Rotation.from_rotvec(phi).as_matrix()
-        t = np.einsum("nij,nj->ni", _v_matrix(phi), rho)
+        theta, a, b, *_ = _angle_coefficients(phi)
+        # Rodrigues: R = I + sin(t)/t W + a W^2 with sin(t)/t = 1 - t^2 b
+        # with W^2 = phi phi' - t^2 I
+        sinc = 1.0 - theta * theta * b
+        R = a[:, None, None] * (phi[:, :, None] * phi[:, None, :]) + sinc[:, None, None] * hat(phi)
+        diag = 1.0 - a * theta * theta
+        R[:, 0, 0] += diag
+        R[:, 1, 1] += diag
+        R[:, 2, 2] += diag
+        # V rho = rho + a phi x rho + b phi x (phi x rho)
+        pr = _cross(phi, rho)
+        t = rho + a[:, None] * pr + b[:, None] * _cross(phi, pr)
         return cls(R, t)
 
     # -- views -----------------------------------------------------------------------------------
@@ -290,8 +412,12 @@ class SE3:
 
     def log(self) -> FloatArray:
         """Logarithm map, shape (n, 6), (rho, phi) order; the rotation angle lies in [0, pi]."""
-        phi = Rotation.from_matrix(self.rotation, assume_valid=True).as_rotvec()
-        rho = np.einsum("nij,nj->ni", _v_matrix_inv(phi), self.translation)
+        phi = so3_log(self.rotation)
+        t = self.translation
+        _, _, _, c, *_ = _angle_coefficients(phi)
+        # V^-1 t = t - 1/2 phi x t + c phi x (phi x t)
+        pt = _cross(phi, t)
+        rho = t - 0.5 * pt + c[:, None] * _cross(phi, pt)
         return np.concatenate([rho, phi], axis=1)
 
     def adjoint(self) -> FloatArray:

@@ -21,10 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import LinAlgError, cho_factor, cho_solve, cho_solve_banded, cholesky_banded
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.lapack import dpbtrf, dtbtrs
 
 from demo2robot.correct.problem import CorrectionProblem
-from demo2robot.se3 import SE3, right_jacobian_inv
+from demo2robot.se3 import SE3, _cross, ad, hat, right_jacobian_inv_transpose_apply
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +71,8 @@ class SolverSummary:
     Attributes
     ----------
     iterations : int
-        Steps tried (accepted and rejected).
+        Linear systems solved (steps accepted, rejected, and the last one whose predicted
+        decrease was below the tolerance).
     accepted : int
         Steps accepted.
     initial_cost, final_cost : float
@@ -110,31 +112,60 @@ class State:
 
 @dataclass(eq=False)
 class _Linearization:
+    """Cost, normal-equation blocks and gradient at one state.
+
+    Frame ``i``'s 12 x 12 diagonal block is ``[[DH, DOH^T], [DOH, DO]]``; ``LH[i]`` and
+    ``LO[i]`` are the hand and object blocks of rows ``i + 1``, columns ``i``.
+    """
+
     cost: float
-    D: FloatArray  # (n, 12, 12) diagonal blocks
-    Lh: FloatArray  # (n-1, 6, 6) hand block (i+1, i)
-    Lo: FloatArray  # (n-1, 6, 6) object block (i+1, i)
+    DH: FloatArray  # (n, 6, 6)
+    DO: FloatArray  # (n, 6, 6)
+    DOH: FloatArray  # (n, 6, 6) object rows, hand columns
+    LH: FloatArray  # (n-1, 6, 6)
+    LO: FloatArray  # (n-1, 6, 6)
     B: FloatArray  # (m_g, 12, 6) frame-grasp blocks of the ternary edges
     C: FloatArray  # (k, 6, 6)
     bx: FloatArray  # (n, 12) gradient J^T r of the frames
     bg: FloatArray  # (k, 6)
 
 
-def _wt(J: FloatArray) -> FloatArray:
+def _t(J: FloatArray) -> FloatArray:
     return np.swapaxes(J, -1, -2)
 
 
-def _whitened(sqrt_info: FloatArray, E: SE3) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``r = L e``, ``L Jr^-1(e)`` and ``e`` for error poses ``E``."""
+def _residuals(sqrt_info: FloatArray, E: SE3) -> tuple[FloatArray, FloatArray]:
+    """Error vectors ``e = Log(E)`` and whitened residuals ``r = L e``, each (m, 6)."""
     e = E.log()
-    r = np.einsum("mij,mj->mi", sqrt_info, e)
-    return r, sqrt_info @ right_jacobian_inv(e), e
+    return e, np.einsum("mij,mj->mi", sqrt_info, e)
 
 
-def _unary_cost(problem_edges, X: SE3) -> float:
-    E = problem_edges.measurement.inv() @ X[problem_edges.index]
-    r = np.einsum("mij,mj->mi", problem_edges.sqrt_info, E.log())
-    return float(np.einsum("mi,mi->", r, r))
+def _edge_terms(sqrt_info: FloatArray, E: SE3) -> tuple[float, FloatArray, FloatArray]:
+    """Squared norm, Jacobian for the normal matrix and exact gradient of edges with error E.
+
+    The gradient ``Jr^-T(e) L^T r`` with respect to a right perturbation of ``E`` is exact, so
+    the solver converges to the true optimum. The normal matrix uses ``L (I + ad(e)/2)``, the
+    inverse Jacobian to first order: its error is O(|e|^2), of the order that Gauss–Newton
+    neglects anyway, and it costs a fifth of the exact one.
+    """
+    e, r = _residuals(sqrt_info, E)
+    J = sqrt_info + 0.5 * (sqrt_info @ ad(e))
+    g = right_jacobian_inv_transpose_apply(e, np.einsum("mji,mj->mi", sqrt_info, r))
+    return float(np.einsum("mi,mi->", r, r)), J, g
+
+
+def _times_adjoint_inv(J: FloatArray, T: SE3) -> FloatArray:
+    """``J @ Ad(T^-1)`` for (m, 6, 6) ``J``: ``[J1 R^T, J2 R^T - J1 R^T hat(t)]``."""
+    Rt = _t(T.rotation)
+    X = J[:, :, :3] @ Rt
+    return np.concatenate([X, J[:, :, 3:] @ Rt - X @ hat(T.translation)], axis=2)
+
+
+def _adjoint_inv_transpose_apply(T: SE3, u: FloatArray) -> FloatArray:
+    """``Ad(T^-1)^T u`` for each row: ``[R u1, R u2 + t x (R u1)]``."""
+    Ru1 = np.einsum("mij,mj->mi", T.rotation, u[:, :3])
+    Ru2 = np.einsum("mij,mj->mi", T.rotation, u[:, 3:])
+    return np.concatenate([Ru1, Ru2 + _cross(T.translation, Ru1)], axis=1)
 
 
 def evaluate_cost(problem: CorrectionProblem, state: State) -> float:
@@ -142,16 +173,16 @@ def evaluate_cost(problem: CorrectionProblem, state: State) -> float:
     total = 0.0
     for u, X in ((problem.hand_prior, state.hand), (problem.object_prior, state.obj)):
         if len(u.index):
-            total += _unary_cost(u, X)
+            _, r = _residuals(u.sqrt_info, u.measurement.inv() @ X[u.index])
+            total += float(np.einsum("mi,mi->", r, r))
     for c, X in ((problem.hand_smooth, state.hand), (problem.object_smooth, state.obj)):
         if len(c.measurement):
-            E = c.measurement.inv() @ (X[:-1].inv() @ X[1:])
-            r = np.einsum("mij,mj->mi", c.sqrt_info, E.log())
+            _, r = _residuals(c.sqrt_info, c.measurement.inv() @ (X[:-1].inv() @ X[1:]))
             total += float(np.einsum("mi,mi->", r, r))
     g = problem.grasp_edges
     if len(g.index):
         E = state.grasp[g.segment].inv() @ (state.obj[g.index].inv() @ state.hand[g.index])
-        r = np.einsum("mij,mj->mi", g.sqrt_info, E.log())
+        _, r = _residuals(g.sqrt_info, E)
         total += float(np.einsum("mi,mi->", r, r))
     return 0.5 * total
 
@@ -159,96 +190,124 @@ def evaluate_cost(problem: CorrectionProblem, state: State) -> float:
 def linearize(problem: CorrectionProblem, state: State) -> _Linearization:
     """Cost, normal-equation blocks and gradient at ``state``."""
     n, k = problem.n_frames, problem.n_grasps
-    D = np.zeros((n, _BLOCK, _BLOCK))
-    bx = np.zeros((n, _BLOCK))
+    DH, DO, DOH = np.zeros((n, 6, 6)), np.zeros((n, 6, 6)), np.zeros((n, 6, 6))
+    bH, bO = np.zeros((n, 6)), np.zeros((n, 6))
     cost = 0.0
     H, O = state.hand, state.obj
 
-    # unary edges
-    for u, X, sl in ((problem.hand_prior, H, slice(0, 6)), (problem.object_prior, O, slice(6, 12))):
-        if not len(u.index):
-            continue
-        r, J, _ = _whitened(u.sqrt_info, u.measurement.inv() @ X[u.index])
-        JT = _wt(J)
-        D[u.index, sl, sl] += JT @ J
-        bx[u.index, sl] += np.einsum("mji,mj->mi", J, r)
-        cost += float(np.einsum("mi,mi->", r, r))
+    # unary edges (eq. 1): d e / d X = Jr^-1(e)
+    for u, X, D, b in ((problem.hand_prior, H, DH, bH), (problem.object_prior, O, DO, bO)):
+        if len(u.index):
+            c, J, g = _edge_terms(u.sqrt_info, u.measurement.inv() @ X[u.index])
+            D[u.index] += _t(J) @ J
+            b[u.index] += g
+            cost += c
 
-    # binary edges along each chain
-    L_blocks = []
-    for c, X, sl in (
-        (problem.hand_smooth, H, slice(0, 6)),
-        (problem.object_smooth, O, slice(6, 12)),
-    ):
+    # binary edges (eq. 2) between consecutive poses: X_j: Jr^-1(e), X_i: -Jr^-1(e) Ad(X_j^-1 X_i)
+    Ls = []
+    chains = ((problem.hand_smooth, H, DH, bH), (problem.object_smooth, O, DO, bO))
+    for ch, X, D, b in chains:
         if n < 2:
-            L_blocks.append(np.zeros((0, 6, 6)))
+            Ls.append(np.zeros((0, 6, 6)))
             continue
-        Xi, Xj = X[:-1], X[1:]
-        rel = Xi.inv() @ Xj
-        r, Jj, _ = _whitened(c.sqrt_info, c.measurement.inv() @ rel)
-        Ji = -Jj @ rel.inv().adjoint()
-        JiT, JjT = _wt(Ji), _wt(Jj)
-        D[:-1, sl, sl] += JiT @ Ji
-        D[1:, sl, sl] += JjT @ Jj
-        L_blocks.append(JjT @ Ji)
-        bx[:-1, sl] += np.einsum("mij,mj->mi", JiT, r)
-        bx[1:, sl] += np.einsum("mij,mj->mi", JjT, r)
-        cost += float(np.einsum("mi,mi->", r, r))
+        rel = X[:-1].inv() @ X[1:]
+        c, Jj, g = _edge_terms(ch.sqrt_info, ch.measurement.inv() @ rel)
+        Ji = -_times_adjoint_inv(Jj, rel)
+        JjT = _t(Jj)
+        D[:-1] += _t(Ji) @ Ji
+        D[1:] += JjT @ Jj
+        Ls.append(JjT @ Ji)
+        b[1:] += g
+        b[:-1] -= _adjoint_inv_transpose_apply(rel, g)
+        cost += c
 
-    # ternary grasp edges
-    g = problem.grasp_edges
+    # ternary edges (eq. 3): H: Jr^-1(e), O: -Jr^-1(e) Ad(H^-1 O), G: -Jr^-1(e) Ad(E^-1)
+    ge = problem.grasp_edges
     C = np.zeros((k, 6, 6))
     bg = np.zeros((k, 6))
-    B = np.zeros((len(g.index), _BLOCK, 6))
-    if len(g.index):
-        Hi, Oi = H[g.index], O[g.index]
-        rel = Oi.inv() @ Hi
-        E = state.grasp[g.segment].inv() @ rel
-        r, JH, _ = _whitened(g.sqrt_info, E)
-        JO = -JH @ rel.inv().adjoint()
-        JG = -JH @ E.inv().adjoint()
-        J = np.concatenate([JH, JO], axis=2)  # (m, 6, 12)
-        JT = _wt(J)
-        D[g.index] += JT @ J
-        bx[g.index] += np.einsum("mij,mj->mi", JT, r)
-        B[:] = JT @ JG
-        JGT = _wt(JG)
-        CG = JGT @ JG
-        rG = np.einsum("mij,mj->mi", JGT, r)
+    B = np.zeros((len(ge.index), 12, 6))
+    if len(ge.index):
+        idx = ge.index
+        rel = O[idx].inv() @ H[idx]
+        E = state.grasp[ge.segment].inv() @ rel
+        c, JH, g = _edge_terms(ge.sqrt_info, E)
+        JO = -_times_adjoint_inv(JH, rel)
+        JG = -_times_adjoint_inv(JH, E)
+        JHT, JOT = _t(JH), _t(JO)
+        DH[idx] += JHT @ JH
+        DO[idx] += JOT @ JO
+        DOH[idx] += JOT @ JH
+        B[:, :6] = JHT @ JG
+        B[:, 6:] = JOT @ JG
+        bH[idx] += g
+        bO[idx] -= _adjoint_inv_transpose_apply(rel, g)
+        CG = _t(JG) @ JG
+        gG = -_adjoint_inv_transpose_apply(E, g)
         for s in range(k):
-            sel = g.segment == s
+            sel = ge.segment == s
             C[s] = CG[sel].sum(axis=0)
-            bg[s] = rG[sel].sum(axis=0)
-        cost += float(np.einsum("mi,mi->", r, r))
-    return _Linearization(0.5 * cost, D, L_blocks[0], L_blocks[1], B, C, bx, bg)
+            bg[s] = gG[sel].sum(axis=0)
+        cost += c
+    return _Linearization(
+        0.5 * cost, DH, DO, DOH, Ls[0], Ls[1], B, C, np.concatenate([bH, bO], axis=1), bg
+    )
 
 
 class _BandIndex:
-    """Flat index maps from the (n, 12, 12) / (n-1, 6, 6) blocks into LAPACK's lower band."""
+    """Flat index maps from the 6 x 6 blocks into LAPACK's lower band storage.
+
+    The band is kept in Fortran order, ``ab[d, j] = A[j + d, j]`` at flat position
+    ``d + (BANDWIDTH + 1) * j``, so that LAPACK uses it without a copy.
+    """
 
     def __init__(self, n: int):
-        N = _BLOCK * n
-        self.N = N
-        rr, cc = np.tril_indices(_BLOCK)
+        self.N = _BLOCK * n
+        ld = BANDWIDTH + 1
+        r6, c6 = np.repeat(np.arange(6), 6), np.tile(np.arange(6), 6)
+        low = r6 >= c6
         i = np.arange(n)[:, None]
-        self.diag_src = (i * _BLOCK * _BLOCK + rr * _BLOCK + cc).ravel()
-        self.diag_dst = ((rr - cc) * N + (i * _BLOCK + cc)).ravel()
-        r6 = np.repeat(np.arange(6), 6)
-        c6 = np.tile(np.arange(6), 6)
-        j = np.arange(n - 1)[:, None]
-        self.off_src = (j * 36 + r6 * 6 + c6).ravel()
-        self.off_dst_h = ((_BLOCK + r6 - c6) * N + (j * _BLOCK + c6)).ravel()
-        self.off_dst_o = ((_BLOCK + r6 - c6) * N + (j * _BLOCK + 6 + c6)).ravel()
+        src_low = (i * 36 + r6[low] * 6 + c6[low]).ravel()
+        src_all = (i * 36 + r6 * 6 + c6).ravel()
 
-    def assemble(self, lin: _Linearization, diag: FloatArray) -> FloatArray:
+        def dst(row0: int, col0: int, rr: np.ndarray, cc: np.ndarray, blocks: np.ndarray):
+            rows = blocks * _BLOCK + row0 + rr
+            cols = i[: len(blocks)] * _BLOCK + col0 + cc
+            return ((rows - cols) + ld * cols).ravel()
+
+        self.src_low, self.src_all = src_low, src_all
+        self.dst_h = dst(0, 0, r6[low], c6[low], i)
+        self.dst_o = dst(6, 6, r6[low], c6[low], i)
+        self.dst_oh = dst(6, 0, r6, c6, i)
+        j = i[:-1]
+        self.src_off = src_all[: 36 * (n - 1)]
+        self.dst_lh = dst(0, 0, r6, c6, j + 1)
+        self.dst_lo = dst(6, 6, r6, c6, j + 1)
+
+    def assemble(self, lin: _Linearization, diagonal: FloatArray) -> FloatArray:
+        """The band of the frame block, with ``diagonal`` (N,) on its main diagonal."""
         flat = np.zeros((BANDWIDTH + 1) * self.N)
-        flat[self.diag_dst] = lin.D.reshape(-1)[self.diag_src]
-        if len(lin.Lh):
-            flat[self.off_dst_h] = lin.Lh.reshape(-1)[self.off_src]
-            flat[self.off_dst_o] = lin.Lo.reshape(-1)[self.off_src]
-        ab = flat.reshape(BANDWIDTH + 1, self.N)
-        ab[0] = diag
+        flat[self.dst_h] = lin.DH.reshape(-1)[self.src_low]
+        flat[self.dst_o] = lin.DO.reshape(-1)[self.src_low]
+        flat[self.dst_oh] = lin.DOH.reshape(-1)[self.src_all]
+        if len(lin.LH):
+            flat[self.dst_lh] = lin.LH.reshape(-1)[self.src_off]
+            flat[self.dst_lo] = lin.LO.reshape(-1)[self.src_off]
+        ab = flat.reshape((BANDWIDTH + 1, self.N), order="F")
+        ab[0] = diagonal
         return ab
+
+
+def _frame_diagonal(lin: _Linearization) -> FloatArray:
+    dh = np.einsum("nii->ni", lin.DH)
+    do = np.einsum("nii->ni", lin.DO)
+    return np.concatenate([dh, do], axis=1).reshape(-1)
+
+
+def _tbtrs(cb: FloatArray, rhs: FloatArray, trans: str) -> FloatArray:
+    x, info = dtbtrs(cb, rhs, uplo="L", trans=trans)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"banded triangular solve failed (info {info})")
+    return np.asarray(x)
 
 
 def solve_normal_equations(
@@ -259,6 +318,11 @@ def solve_normal_equations(
     min_diagonal: float,
 ) -> tuple[FloatArray, FloatArray]:
     """Solve the damped normal equations ``(J'J + lam diag(J'J)) d = -J'r``.
+
+    With ``A = L L'`` (banded Cholesky) and ``W = L^-1 B``: ``S = C - W'W``,
+    ``g = S^-1 (c - W' w)`` with ``w = L^-1 a``, and ``x = L^-T (w - W g)``. ``B``'s columns of
+    grasp ``s`` are zero above the segment's first frame, so ``W``'s are too, and the forward
+    substitution for them starts there.
 
     Returns
     -------
@@ -271,30 +335,44 @@ def solve_normal_equations(
         If the damped system is not positive definite.
     """
     n, k = problem.n_frames, problem.n_grasps
-    d = np.einsum("nii->ni", lin.D).reshape(-1)
+    N = band.N
+    d = _frame_diagonal(lin)
     ab = band.assemble(lin, d + lam * np.maximum(d, min_diagonal))
-    cb = cholesky_banded(ab, lower=True, check_finite=False)
-    rhs = -lin.bx.reshape(-1)
+    cb, info = dpbtrf(ab, lower=1, overwrite_ab=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"normal equations not positive definite (info {info})")
+    w = _tbtrs(cb, -lin.bx.reshape(N, 1), "N")[:, 0]
     if k == 0:
-        return cho_solve_banded((cb, True), rhs, check_finite=False).reshape(n, _BLOCK), np.zeros(
-            (0, 6)
-        )
-    g = problem.grasp_edges
-    Bblocks = np.zeros((n, _BLOCK, 6 * k))
+        return _tbtrs(cb, w[:, None], "T")[:, 0].reshape(n, _BLOCK), np.zeros((0, 6))
+    ge = problem.grasp_edges
+    starts, W = [], []
     for s in range(k):
-        sel = g.segment == s
-        Bblocks[g.index[sel], :, 6 * s : 6 * s + 6] = lin.B[sel]
-    Bfull = Bblocks.reshape(band.N, 6 * k)
-    Y = cho_solve_banded((cb, True), np.column_stack([rhs, Bfull]), check_finite=False)
-    C = np.zeros((6 * k, 6 * k))
+        sel = ge.segment == s
+        first = int(ge.index[sel].min())
+        rows = np.zeros((n - first, _BLOCK, 6))
+        rows[ge.index[sel] - first] = lin.B[sel]
+        r0 = first * _BLOCK
+        W.append(_tbtrs(cb[:, r0:], np.asfortranarray(rows.reshape(-1, 6)), "N"))
+        starts.append(r0)
+    S = np.zeros((6 * k, 6 * k))
+    rhs_g = -lin.bg.reshape(-1)
     for s in range(k):
         blk = lin.C[s]
-        dC = np.diag(blk)
-        C[6 * s : 6 * s + 6, 6 * s : 6 * s + 6] = blk + np.diag(lam * np.maximum(dC, min_diagonal))
-    S = C - Bfull.T @ Y[:, 1:]
-    rhs_g = -lin.bg.reshape(-1) - Bfull.T @ Y[:, 0]
+        S[6 * s : 6 * s + 6, 6 * s : 6 * s + 6] = blk + np.diag(
+            lam * np.maximum(np.diag(blk), min_diagonal)
+        )
+        rhs_g[6 * s : 6 * s + 6] -= W[s].T @ w[starts[s] :]
+        for t in range(s + 1):
+            r0 = max(starts[s], starts[t])
+            Sst = W[s][r0 - starts[s] :].T @ W[t][r0 - starts[t] :]
+            S[6 * s : 6 * s + 6, 6 * t : 6 * t + 6] -= Sst
+            if t != s:
+                S[6 * t : 6 * t + 6, 6 * s : 6 * s + 6] -= Sst.T
     dg = cho_solve(cho_factor(S, check_finite=False), rhs_g, check_finite=False)
-    dx = Y[:, 0] - Y[:, 1:] @ dg
+    v = w.copy()
+    for s in range(k):
+        v[starts[s] :] -= W[s] @ dg[6 * s : 6 * s + 6]
+    dx = _tbtrs(cb, v[:, None], "T")[:, 0]
     return dx.reshape(n, _BLOCK), dg.reshape(k, 6)
 
 
@@ -340,6 +418,12 @@ def solve(
             lam *= opt.lambda_factor
             log.debug("LM: system not positive definite, lambda -> %.3g", lam)
             continue
+        # the Gauss-Newton model's decrease, -g'd/2 (exact for lambda -> 0): once it is below
+        # the tolerance, the step is not worth evaluating
+        predicted = -0.5 * (float(lin.bx.ravel() @ dx.ravel()) + float(lin.bg.ravel() @ dg.ravel()))
+        if predicted <= opt.relative_tolerance * lin.cost:
+            converged = True
+            break
         candidate = retract(state, dx, dg)
         new = linearize(problem, candidate)
         log.debug(

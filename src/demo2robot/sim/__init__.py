@@ -1,0 +1,29 @@
+"""Simulation: a simulated human demonstrator seen by a robot's trackers."""
+
+from demo2robot.sim.demonstrator import (
+    TASKS,
+    TRUTH_RATE_HZ,
+    BoxGeometry,
+    Demonstration,
+    DoorGeometry,
+    DrawerGeometry,
+    Gap,
+    Geometry,
+    TrackerOptions,
+    simulate,
+    write_demonstration,
+)
+
+__all__ = [
+    "TASKS",
+    "TRUTH_RATE_HZ",
+    "BoxGeometry",
+    "Demonstration",
+    "DoorGeometry",
+    "DrawerGeometry",
+    "Gap",
+    "Geometry",
+    "TrackerOptions",
+    "simulate",
+    "write_demonstration",
+]
