@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
 from demo2robot.errors import InputError
@@ -54,9 +55,10 @@ class SegmentOptions:
         Interruptions of a manipulation shorter than this (s) are bridged.
     refine_ends : bool
         Move each manipulation's ends to where the (smoothed) object leaves and reaches rest.
-    rest_tolerance : float or None
-        Distance (m) from the rest position within which the object counts as still; ``None``
-        picks ``max(1.5 mm, 4 x`` the smoothed object's jitter at rest``)``.
+    refine_search : float
+        How far (s) from a thresholded end the refined end may lie.
+    refine_min_r2 : float
+        The fitted minimum-jerk profile must explain this fraction of the speed's variance.
     """
 
     delta_p: float = 0.002
@@ -67,7 +69,8 @@ class SegmentOptions:
     min_manipulation: float = 0.3
     min_pause: float = 0.3
     refine_ends: bool = True
-    rest_tolerance: float | None = None
+    refine_search: float = 0.8
+    refine_min_r2: float = 0.7
 
     def __post_init__(self) -> None:
         if self.delta_p <= 0 or self.min_speed < 0 or not 0 < self.hysteresis <= 1:
@@ -177,49 +180,75 @@ def _hysteresis(score: NDArray[np.float64], high: float, low: float, gate: NDArr
     return keep
 
 
+def _min_jerk_speed(
+    t: NDArray[np.float64], peak: float, t0: float, duration: float
+) -> NDArray[np.float64]:
+    """Speed of a minimum-jerk motion from ``t0`` over ``duration`` with maximum ``peak``."""
+    tau = np.clip((t - t0) / duration, 0.0, 1.0)
+    return peak * 16.0 * tau**2 * (1.0 - tau) ** 2
+
+
+def _min_jerk_residual(
+    x: NDArray[np.float64], t: NDArray[np.float64], speed: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    return _min_jerk_speed(t, x[0], x[1], x[2]) - speed
+
+
 def _refine(
     t: NDArray[np.float64],
-    obj_smooth: NDArray[np.float64],
+    speed: NDArray[np.float64],
     runs: list[tuple[int, int]],
-    tolerance: float | None,
+    opt: SegmentOptions,
 ) -> list[tuple[int, int]]:
-    """Move run ends outwards to where the smoothed object leaves / reaches rest."""
+    """Move each run's ends to those of a minimum-jerk speed profile fitted to the object.
+
+    A minimum-jerk motion starts and stops so slowly (speed ~ t^2) that the threshold on
+    ``v_hand . v_object`` is crossed late and left early. Fitting the whole profile
+    ``L/T 30 tau^2 (1 - tau)^2`` (amplitude, start, duration) to the smoothed object speed
+    around the run uses every frame of the motion, not just the faint ends. The fit is kept
+    only if it explains most of the speed's variance (R^2 >= ``refine_min_r2``) and moves no
+    end further than ``refine_search``; otherwise the thresholded ends stay.
+    """
     out: list[tuple[int, int]] = []
     for k, (a, b) in enumerate(runs):
-        lo_bound = out[-1][1] if out else 0
-        hi_bound = runs[k + 1][0] if k + 1 < len(runs) else len(t)
-        a = _rest_edge(t, obj_smooth, a, lo_bound, tolerance, direction=-1)
-        b = _rest_edge(t, obj_smooth, b - 1, hi_bound - 1, tolerance, direction=+1) + 1
-        out.append((a, b))
+        lo = out[-1][1] if out else 0
+        hi = runs[k + 1][0] if k + 1 < len(runs) else len(t)
+        ta, tb = t[a], t[b - 1]
+        sel = np.flatnonzero(
+            (t >= ta - opt.refine_search - 0.5) & (t <= tb + opt.refine_search + 0.5)
+        )
+        sel = sel[(sel >= lo) & (sel < hi)]
+        if len(sel) < 10:
+            out.append((a, b))
+            continue
+        # times relative to the run's start: absolute (UNIX) stamps would swamp the finite
+        # differences of the fit
+        tt, vv = t[sel] - ta, speed[sel]
+        x0 = np.array([vv.max(), -0.1, tb - ta + 0.2])
+        fit = least_squares(
+            _min_jerk_residual,
+            x0,
+            args=(tt, vv),
+            bounds=([0.0, -np.inf, 1e-3], [np.inf, np.inf, np.inf]),
+            x_scale=[max(x0[0], 1e-3), 0.1, 0.1],
+        )
+        t0, dur = ta + fit.x[1], fit.x[2]
+        r2 = 1.0 - float(np.sum(fit.fun**2)) / max(float(np.sum((vv - vv.mean()) ** 2)), 1e-300)
+        t1 = t0 + dur
+        if (
+            not fit.success
+            or r2 < opt.refine_min_r2
+            or dur <= 0
+            or abs(t0 - ta) > opt.refine_search
+            or abs(t1 - tb) > opt.refine_search
+        ):
+            log.debug("segmentation: end refinement rejected (R^2 %.2f)", r2)
+            out.append((a, b))
+            continue
+        a2 = int(np.searchsorted(t, t0, side="left"))
+        b2 = int(np.searchsorted(t, t1, side="right"))
+        out.append((max(a2, lo), min(b2, hi)))
     return out
-
-
-def _rest_edge(
-    t: NDArray[np.float64],
-    p: NDArray[np.float64],
-    edge: int,
-    bound: int,
-    tolerance: float | None,
-    direction: int,
-) -> int:
-    """From ``edge`` walk towards ``bound`` until the object is within tolerance of its rest."""
-    # rest window: 0.3 .. 1.0 s beyond the edge, clipped to the bound
-    if direction < 0:
-        sel = np.flatnonzero((t <= t[edge] - 0.3) & (t >= t[edge] - 1.0))
-        sel = sel[sel >= bound]
-    else:
-        sel = np.flatnonzero((t >= t[edge] + 0.3) & (t <= t[edge] + 1.0))
-        sel = sel[sel <= bound]
-    if len(sel) < 5:
-        return edge
-    rest = np.median(p[sel], axis=0)
-    jitter = float(np.median(np.linalg.norm(p[sel] - rest, axis=1)))
-    tol = tolerance if tolerance is not None else max(0.0015, 4.0 * jitter)
-    i = edge
-    while i != bound and np.linalg.norm(p[i + direction] - rest) > tol:
-        i += direction
-    # i is the last frame (walking outwards) still away from rest
-    return i
 
 
 def segment(
@@ -249,7 +278,7 @@ def segment(
     if len(t) < 3:
         raise InputError(f"too few poses to segment ({len(t)})", hand.name or None)
     _, vh = smooth_derivatives(t, hand.positions, opt.window, opt.polyorder)
-    po, vo = smooth_derivatives(t, obj.positions, opt.window, opt.polyorder)
+    _, vo = smooth_derivatives(t, obj.positions, opt.window, opt.polyorder)
     score = np.einsum("ij,ij->i", vh, vo)
     moving = (np.linalg.norm(vh, axis=1) > opt.min_speed) & (
         np.linalg.norm(vo, axis=1) > opt.min_speed
@@ -272,7 +301,7 @@ def segment(
             hand.name or None,
         )
     if opt.refine_ends:
-        runs = _refine(t, po, runs, opt.rest_tolerance)
+        runs = _refine(t, np.linalg.norm(vo, axis=1), runs, opt)
     labels = np.full(len(t), REACH, dtype="<U12")
     for k, (a, b) in enumerate(runs):
         labels[a:b] = MANIPULATION

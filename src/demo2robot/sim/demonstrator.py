@@ -254,8 +254,9 @@ class BoxGeometry:
     """A box picked from a table and set down on a higher shelf; the object frame is the box.
 
     The box frame has its origin at the box's centre and its axes along the box's edges, +z up.
-    The box is lifted, carried and lowered along a smooth path through a via-point ``clearance``
-    above its final pose, turning by ``end_yaw − start_yaw`` about the vertical on the way.
+    The box is lifted, carried and lowered along a cubic Bezier curve that leaves the table
+    straight up and comes down onto the shelf from ``clearance`` above its final pose, turning by
+    ``end_yaw − start_yaw`` about the vertical on the way.
 
     Attributes
     ----------
@@ -289,11 +290,6 @@ class BoxGeometry:
     shelf_position: Vec3
     shelf_size: Vec3
 
-    #: Path-parameter windows of the lift, the horizontal carry (and turn) and the lowering.
-    LIFT = (0.0, 0.3)
-    CARRY = (0.2, 0.85)
-    LOWER = (0.8, 1.0)
-
     def start_pose(self) -> SE3:
         """``T_world_box`` on the table, length 1."""
         return self.pose_at([0.0])
@@ -314,21 +310,31 @@ class BoxGeometry:
         SE3, length n
         """
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
-
-        def window(w: tuple[float, float]) -> FloatArray:
-            return _min_jerk((u - w[0]) / (w[1] - w[0]))
-
-        p0 = np.asarray(self.start_position)
-        p1 = np.asarray(self.end_position)
-        carry = window(self.CARRY)
-        p = p0 + np.outer(carry, p1 - p0)
-        p[:, 2] = (
-            p0[2]
-            + (p1[2] - p0[2] + self.clearance) * window(self.LIFT)
-            - self.clearance * window(self.LOWER)
-        )
-        yaw = self.start_yaw + (self.end_yaw - self.start_yaw) * carry
+        # a cubic Bezier curve: straight up off the table, over the shelf, straight down onto
+        # it, parametrised by arc length so that a minimum-jerk u(t) moves the box with a
+        # minimum-jerk speed profile along its path, as people move objects (Flash & Hogan)
+        dense = np.linspace(0.0, 1.0, 513)
+        curve = self._bezier(dense)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
+        b = np.interp(np.clip(u, 0.0, 1.0) * arc[-1], arc, dense)
+        p = self._bezier(b)
+        yaw = self.start_yaw + (self.end_yaw - self.start_yaw) * u
         return SE3(_rot_z(yaw), p)
+
+    def _bezier(self, b: FloatArray) -> FloatArray:
+        p0 = np.asarray(self.start_position)
+        p3 = np.asarray(self.end_position)
+        # inner control points twice the clearance up: the curve then peaks about `clearance`
+        # above the shelf pose
+        p1 = p0 + np.array([0.0, 0.0, p3[2] - p0[2] + 2.0 * self.clearance])
+        p2 = p3 + np.array([0.0, 0.0, 2.0 * self.clearance])
+        v = 1.0 - b
+        return (
+            np.outer(v**3, p0)
+            + np.outer(3 * v**2 * b, p1)
+            + np.outer(3 * v * b**2, p2)
+            + np.outer(b**3, p3)
+        )
 
     def handle_frame(self) -> SE3:
         """Grasp-point frame ``T_box_handle``: the centre of the top face, +z up, +x along the
