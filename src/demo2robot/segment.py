@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.signal import savgol_filter
 
 from demo2robot.errors import InputError
+from demo2robot.smoothing import savgol
 from demo2robot.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -120,55 +120,6 @@ def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     m = np.concatenate([[False], mask, [False]]).astype(np.int8)
     d = np.diff(m)
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
-
-
-def _uniform_grid(timestamps: NDArray[np.float64]) -> NDArray[np.float64]:
-    step = float(np.clip(np.median(np.diff(timestamps)), 1.0 / 240.0, 1.0 / 15.0))
-    n = max(int(np.floor((timestamps[-1] - timestamps[0]) / step)) + 1, 2)
-    return timestamps[0] + step * np.arange(n)
-
-
-def smooth_derivatives(
-    timestamps: NDArray[np.float64],
-    positions: NDArray[np.float64],
-    window: float = 0.4,
-    polyorder: int = 2,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Savitzky–Golay smoothed positions and velocities at irregular stamps.
-
-    The positions are resampled onto a uniform grid (median step), filtered there and
-    interpolated back.
-
-    Parameters
-    ----------
-    timestamps : ndarray, shape (n,)
-    positions : ndarray, shape (n, 3)
-    window : float
-        Filter window in seconds.
-    polyorder : int
-
-    Returns
-    -------
-    smoothed : ndarray, shape (n, 3)
-    velocity : ndarray, shape (n, 3)
-    """
-    grid = _uniform_grid(timestamps)
-    step = grid[1] - grid[0]
-    wl = round(window / step) | 1
-    wl = max(wl, polyorder + 2 | 1)
-    if wl > len(grid):
-        wl = len(grid) if len(grid) % 2 else len(grid) - 1
-    p = np.stack([np.interp(grid, timestamps, positions[:, k]) for k in range(3)], axis=1)
-    order = min(polyorder, wl - 1)
-    sm = savgol_filter(p, wl, order, axis=0, mode="interp")
-    vel = savgol_filter(p, wl, order, deriv=1, delta=step, axis=0, mode="interp")
-    back = np.stack(
-        [
-            np.stack([np.interp(timestamps, grid, a[:, k]) for k in range(3)], axis=1)
-            for a in (sm, vel)
-        ]
-    )
-    return back[0], back[1]
 
 
 def _hysteresis(score: NDArray[np.float64], high: float, low: float, gate: NDArray[np.bool_]):
@@ -277,8 +228,8 @@ def segment(
         raise ValueError("hand and object must be time-matched (same timestamps)")
     if len(t) < 3:
         raise InputError(f"too few poses to segment ({len(t)})", hand.name or None)
-    _, vh = smooth_derivatives(t, hand.positions, opt.window, opt.polyorder)
-    _, vo = smooth_derivatives(t, obj.positions, opt.window, opt.polyorder)
+    vh = savgol(t, hand.positions, opt.window, opt.polyorder, deriv=1)
+    vo = savgol(t, obj.positions, opt.window, opt.polyorder, deriv=1)
     score = np.einsum("ij,ij->i", vh, vo)
     moving = (np.linalg.norm(vh, axis=1) > opt.min_speed) & (
         np.linalg.norm(vo, axis=1) > opt.min_speed

@@ -23,6 +23,7 @@ from demo2robot.correct.problem import (
 from demo2robot.correct.solver import SolverOptions, SolverSummary, State, evaluate_cost, solve
 from demo2robot.se3 import SE3, between
 from demo2robot.segment import Segmentation
+from demo2robot.smoothing import smooth_trajectory
 from demo2robot.trajectory import Trajectory
 
 __all__ = [
@@ -59,6 +60,14 @@ class CorrectOptions:
         Metres (the minimum keeps the edges between poses at rest finite).
     smooth_rotation_length : float
         Metres per radian of rotation when measuring the distance between poses.
+    smooth_window : float
+        The smoothness edges keep the relative motion of the input (eq. 2); with noisy input
+        that would keep the noise, so the input is first smoothed by a Savitzky–Golay filter
+        of this window (s). 0 takes the raw input, as eq. 2 literally does.
+    smooth_gap_time : float
+        Inside an occlusion the input's relative motion is interpolated: an edge whose poses
+        are ``dt`` seconds from the nearest observation has its information scaled by
+        ``1 / (1 + (dt / smooth_gap_time)^2)``.
     grasp_sigma_position, grasp_sigma_rotation : float
         How fixed the grasp is during manipulation (m, rad): the ternary edges.
     solver : SolverOptions
@@ -68,11 +77,13 @@ class CorrectOptions:
     hand_sigma_rotation: float = float(np.deg2rad(3.0))
     object_sigma_position: float = 0.002
     object_sigma_rotation: float = float(np.deg2rad(1.5))
-    smooth_sigma_position: float = 0.005
-    smooth_sigma_rotation: float = float(np.deg2rad(3.0))
+    smooth_sigma_position: float = 0.002
+    smooth_sigma_rotation: float = float(np.deg2rad(1.0))
     smooth_reference_distance: float = 0.01
     smooth_min_distance: float = 0.001
     smooth_rotation_length: float = 0.1
+    smooth_window: float = 0.4
+    smooth_gap_time: float = 0.1
     grasp_sigma_position: float = 0.0005
     grasp_sigma_rotation: float = float(np.deg2rad(0.25))
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -110,7 +121,7 @@ def _unary(traj: Trajectory, sqrt_info: np.ndarray) -> UnaryEdges:
 
 
 def _chain(traj: Trajectory, opt: CorrectOptions) -> ChainEdges:
-    poses = traj.poses
+    poses = smooth_trajectory(traj, opt.smooth_window).poses
     relative = between(poses[:-1], poses[1:])
     info = smoothness_sqrt_info(
         relative,
@@ -120,7 +131,24 @@ def _chain(traj: Trajectory, opt: CorrectOptions) -> ChainEdges:
         opt.smooth_min_distance,
         opt.smooth_rotation_length,
     )
+    # inside an occlusion the relative motion is interpolated, not measured: the information
+    # falls with the time to the nearest observation, 1 / (1 + (dt / smooth_gap_time)^2)
+    dt = _time_to_observation(traj)
+    dt_edge = np.maximum(dt[:-1], dt[1:])
+    info *= (1.0 / np.sqrt(1.0 + (dt_edge / opt.smooth_gap_time) ** 2))[:, None, None]
     return ChainEdges(relative, info)
+
+
+def _time_to_observation(traj: Trajectory) -> np.ndarray:
+    """Seconds from each stamp to the nearest observed stamp of the trajectory, shape (n,)."""
+    t = traj.timestamps
+    obs = t[traj.observed]
+    if not len(obs):
+        return np.full(len(t), np.inf)
+    i = np.clip(np.searchsorted(obs, t), 1, max(len(obs) - 1, 1))
+    before = obs[np.maximum(i - 1, 0)]
+    after = obs[np.minimum(i, len(obs) - 1)]
+    return np.minimum(np.abs(t - before), np.abs(after - t))
 
 
 def build_problem(
