@@ -215,3 +215,61 @@ def test_optimum_is_stationary_and_lower_than_neighbours():
         assert (
             evaluate_cost(p, _perturbed(state, which, int(rng.integers(n)), d)) > summary.final_cost
         )
+
+
+def _dense_normal_equations(lin, n, k, segment_of_frame):
+    """The normal matrix and gradient assembled densely from the linearization's blocks."""
+    N = 12 * n
+    A = np.zeros((N + 6 * k, N + 6 * k))
+    for i in range(n):
+        D = lin.big[i, :12]
+        A[12 * i : 12 * i + 12, 12 * i : 12 * i + 12] = np.tril(D) + np.tril(D, -1).T
+        if i + 1 < n:
+            off = lin.big[i, 12:24]
+            A[12 * i + 12 : 12 * i + 24, 12 * i : 12 * i + 12] = off
+            A[12 * i : 12 * i + 12, 12 * i + 12 : 12 * i + 24] = off.T
+    for e, (i, s) in enumerate(segment_of_frame):
+        A[12 * i : 12 * i + 12, N + 6 * s : N + 6 * s + 6] = lin.B[e]
+        A[N + 6 * s : N + 6 * s + 6, 12 * i : 12 * i + 12] = lin.B[e].T
+    for s in range(k):
+        A[N + 6 * s : N + 6 * s + 6, N + 6 * s : N + 6 * s + 6] = lin.C[s]
+    return A, np.concatenate([lin.bx.ravel(), lin.bg.ravel()])
+
+
+@pytest.mark.parametrize("gap", [False, True])
+def test_banded_schur_solve_matches_a_dense_solve(gap):
+    """Long chains (the Schur columns' tails are followed and cut) against numpy's dense solve."""
+    from demo2robot.correct.solver import _prepare, solve_normal_equations
+
+    rng = np.random.default_rng(11)
+    n = 400
+    H, O = SE3.exp(rng.normal(scale=0.2, size=(n, 6))), SE3.exp(rng.normal(scale=0.2, size=(n, 6)))
+    obs = np.arange(0, n, 2)
+    if gap:  # an unobserved stretch of the hand right after the first segment slows the decay
+        obs = obs[(obs < 120) | (obs > 220)]
+    segs = [np.arange(30, 110), np.arange(250, 300), np.arange(310, 330)]
+    gidx = np.concatenate(segs)
+    gseg = np.concatenate([np.full(len(s), i) for i, s in enumerate(segs)]).astype(np.intp)
+    eye = lambda m, w: np.broadcast_to(np.eye(6) * w, (m, 6, 6)).copy()  # noqa: E731
+    p = CorrectionProblem(
+        hand=H,
+        obj=O,
+        grasp=SE3.exp(rng.normal(scale=0.2, size=(3, 6))),
+        hand_prior=UnaryEdges(
+            obs, SE3.exp(rng.normal(scale=0.2, size=(len(obs), 6))), eye(len(obs), 1.0)
+        ),
+        object_prior=UnaryEdges(
+            np.arange(1, n, 2), SE3.exp(rng.normal(scale=0.2, size=(n // 2, 6))), eye(n // 2, 2.0)
+        ),
+        hand_smooth=ChainEdges(SE3.exp(rng.normal(scale=0.05, size=(n - 1, 6))), eye(n - 1, 5.0)),
+        object_smooth=ChainEdges(SE3.exp(rng.normal(scale=0.05, size=(n - 1, 6))), eye(n - 1, 5.0)),
+        grasp_edges=GraspEdges(gidx, gseg, eye(len(gidx), 3.0)),
+    )
+    lin = linearize(p, State(p.hand, p.obj, p.grasp))
+    A, b = _dense_normal_equations(lin, n, 3, zip(gidx, gseg, strict=True))
+    lam = 1e-3
+    A_damped = A + lam * np.diag(np.maximum(np.diag(A), 1e-6))
+    expected = np.linalg.solve(A_damped, -b)
+    dx, dg = solve_normal_equations(_prepare(p), lin, lam, 1e-6)
+    got = np.concatenate([dx.ravel(), dg.ravel()])
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-11 * np.abs(expected).max())

@@ -203,34 +203,45 @@ def _ad_transpose_apply(xi: FloatArray, v: FloatArray) -> FloatArray:
     return np.concatenate([_cross(v1, phi), _cross(v1, rho) + _cross(v2, phi)], axis=1)
 
 
-def right_jacobian_inv_transpose_apply(xi: ArrayLike, v: ArrayLike) -> FloatArray:
+def right_jacobian_inv_transpose_apply(
+    xi: ArrayLike, v: ArrayLike, ad_xi: FloatArray | None = None, tolerance: float = 1e-14
+) -> FloatArray:
     """``Jr^-1(xi)^T v`` row-wise without forming the matrices, shapes (m, 6).
 
     Sums the Bernoulli series in ``ad(xi)^T`` (as :func:`right_jacobian_inv`) up to the
-    power whose successor is below 1e-14 for the largest ``|xi|`` of the batch (the 4th for
-    typical residuals of a few millimetres and degrees); rows whose rotation angle is 0.3 rad
-    or more use the closed-form matrix.
+    power whose successor is below ``tolerance`` (relative) for the largest ``|xi|`` of the
+    batch; rows whose rotation angle is 0.3 rad or more use the closed-form matrix.
+
+    Parameters
+    ----------
+    xi, v : array-like, shape (m, 6)
+    ad_xi : ndarray, shape (m, 6, 6), optional
+        ``ad(xi)`` if the caller has it; the products are then matrix-vector products.
+    tolerance : float
     """
     x = np.asarray(xi, dtype=np.float64)
     u = np.asarray(v, dtype=np.float64)
     large = np.linalg.norm(x[:, 3:], axis=1) >= _SERIES_ANGLE
     small = ~large
     # |ad(xi)| <= |rho| + |phi|: the first omitted term bounds the truncation error
-    bound = float(
-        np.max(
-            np.linalg.norm(x[small, :3], axis=1) + np.linalg.norm(x[small, 3:], axis=1), initial=0.0
-        )
-    )
+    norms = np.linalg.norm(x[small, :3], axis=1) + np.linalg.norm(x[small, 3:], axis=1)
+    bound = float(np.max(norms, initial=0.0))
     coefs = [_B2]
     for c, k in ((_B4, 4), (_B6, 6), (_B8, 8)):
-        if abs(c) * bound**k < 1e-14:
+        if abs(c) * bound**k < tolerance:
             break
         coefs.append(c)
+
+    def apply(w: FloatArray) -> FloatArray:
+        if ad_xi is None:
+            return _ad_transpose_apply(x, w)
+        return np.einsum("mji,mj->mi", ad_xi, w)
+
     # Horner in A = ad^T: v + A v / 2 + A^2 (B2 v + A^2 (B4 v + A^2 (...)))
     acc = coefs[-1] * u
     for c in reversed(coefs[:-1]):
-        acc = c * u + _ad_transpose_apply(x, _ad_transpose_apply(x, acc))
-    out = u + 0.5 * _ad_transpose_apply(x, u) + _ad_transpose_apply(x, _ad_transpose_apply(x, acc))
+        acc = c * u + apply(apply(acc))
+    out = u + 0.5 * apply(u) + apply(apply(acc))
     if large.any():
         J = _right_jacobian_inv_closed(x[large])
         out[large] = np.einsum("mji,mj->mi", J, u[large])

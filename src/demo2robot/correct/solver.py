@@ -54,6 +54,10 @@ class SolverOptions:
         Damping is divided by this after an accepted step and multiplied after a rejected one.
     min_diagonal : float
         Floor of the diagonal used for Marquardt's scaling.
+    fresh_steps : int
+        The normal matrix is built and factored anew for the first ``fresh_steps`` accepted
+        steps; after that its factor is reused while the steps decrease the cost by at least
+        half the predicted amount (the gradient is always exact).
     """
 
     max_iterations: int = 50
@@ -62,6 +66,7 @@ class SolverOptions:
     initial_lambda: float = 1e-9
     lambda_factor: float = 10.0
     min_diagonal: float = 1e-6
+    fresh_steps: int = 2
 
 
 @dataclass(frozen=True)
@@ -110,48 +115,114 @@ class State:
     grasp: SE3
 
 
+@dataclass(frozen=True, eq=False)
+class _Edges:
+    """All edges of a problem, concatenated, ready for evaluation.
+
+    Vertices are numbered ``0 .. n-1`` for the hand poses and ``n .. 2n-1`` for the object
+    poses; grasps separately. The binary edges join every vertex to the next, ``2n - 1`` of
+    them, so that they are evaluated on slices: the one from the last hand pose to the first
+    object pose has zero information. All edges' square-root information is stacked in the
+    order unary (``mu``), binary (``2n - 1``), ternary (``mg``).
+    """
+
+    n: int
+    k: int
+    u_index: NDArray[np.intp]  # (mu,) vertex of each unary edge
+    u_inv: SE3  # Z^-1
+    b_inv: SE3  # (2n - 1) Z^-1
+    g_frame: NDArray[np.intp]  # (mg,) frame of each ternary edge
+    g_segment: NDArray[np.intp]
+    g_first: tuple[int, ...]  # first frame of each grasp's edges
+    sqrt_info: FloatArray  # (mu + 2n - 1 + mg, 6, 6)
+
+    @property
+    def sections(self) -> tuple[slice, slice, slice]:
+        mu, mb = len(self.u_index), 2 * self.n - 1
+        return slice(0, mu), slice(mu, mu + mb), slice(mu + mb, mu + mb + len(self.g_frame))
+
+
+def _prepare(problem: CorrectionProblem) -> _Edges:
+    n, k = problem.n_frames, problem.n_grasps
+    hp, op = problem.hand_prior, problem.object_prior
+    hs, os_ = problem.hand_smooth, problem.object_smooth
+    ge = problem.grasp_edges
+    first = tuple(int(ge.index[ge.segment == s].min()) for s in range(k))
+    return _Edges(
+        n=n,
+        k=k,
+        u_index=np.concatenate([hp.index, n + op.index]).astype(np.intp),
+        u_inv=SE3.concatenate([hp.measurement, op.measurement]).inv(),
+        b_inv=SE3.concatenate([hs.measurement, SE3.identity(1), os_.measurement]).inv(),
+        g_frame=ge.index.astype(np.intp),
+        g_segment=ge.segment.astype(np.intp),
+        g_first=first,
+        sqrt_info=np.concatenate(
+            [
+                hp.sqrt_info,
+                op.sqrt_info,
+                hs.sqrt_info,
+                np.zeros((1, 6, 6)),
+                os_.sqrt_info,
+                ge.sqrt_info,
+            ]
+        ),
+    )
+
+
+@dataclass(eq=False)
+class _Residuals:
+    """Errors of every edge at one state, and the relative poses their Jacobians need."""
+
+    cost: float
+    e: FloatArray  # (m, 6)
+    r: FloatArray  # (m, 6) whitened
+    #: X_i^-1 X_{i+1} of the binary edges, then O^-1 H and G^-1 O^-1 H of the ternary ones:
+    #: the T of the Jacobians -Jr^-1(e) Ad(T^-1) of X_i, O and G
+    others: SE3
+
+
+def _evaluate(edges: _Edges, X: SE3, G: SE3) -> _Residuals:
+    n = edges.n
+    Eu = edges.u_inv @ X[edges.u_index]
+    rel_b = X[:-1].inv() @ X[1:]
+    Eb = edges.b_inv @ rel_b
+    f = edges.g_frame
+    rel_g = X[n + f].inv() @ X[f]
+    Eg = G[edges.g_segment].inv() @ rel_g
+    e = SE3.concatenate([Eu, Eb, Eg]).log()
+    r = np.einsum("mij,mj->mi", edges.sqrt_info, e)
+    others = SE3.concatenate([rel_b, rel_g, Eg])
+    return _Residuals(0.5 * float(np.einsum("mi,mi->", r, r)), e, r, others)
+
+
 @dataclass(eq=False)
 class _Linearization:
     """Cost, normal-equation blocks and gradient at one state.
 
-    Frame ``i``'s 12 x 12 diagonal block is ``[[DH, DOH^T], [DOH, DO]]``; ``LH[i]`` and
-    ``LO[i]`` are the hand and object blocks of rows ``i + 1``, columns ``i``.
+    ``big[i]`` (29 x 12) holds the columns of frame ``i`` of the frame block ``A``: rows 0-11
+    the diagonal block, rows 12-23 the block of frame ``i + 1`` below it, rows 24-28 zero
+    padding, so that LAPACK's band is a strided view of it (see :func:`_band`).
     """
 
     cost: float
-    DH: FloatArray  # (n, 6, 6)
-    DO: FloatArray  # (n, 6, 6)
-    DOH: FloatArray  # (n, 6, 6) object rows, hand columns
-    LH: FloatArray  # (n-1, 6, 6)
-    LO: FloatArray  # (n-1, 6, 6)
-    B: FloatArray  # (m_g, 12, 6) frame-grasp blocks of the ternary edges
+    big: FloatArray  # (n, 29, 12)
+    B: FloatArray  # (mg, 12, 6) frame-grasp blocks of the ternary edges
     C: FloatArray  # (k, 6, 6)
-    bx: FloatArray  # (n, 12) gradient J^T r of the frames
+    gx: FloatArray  # (2n, 6) gradient J^T r of the hand (first n) and object poses
     bg: FloatArray  # (k, 6)
+
+    @property
+    def bx(self) -> FloatArray:
+        """Gradient of the frames, (n, 12): ``[hand, object]`` per frame."""
+        n = self.big.shape[0]
+        return np.concatenate([self.gx[:n], self.gx[n:]], axis=1)
 
 
 def _t(J: FloatArray) -> FloatArray:
-    return np.swapaxes(J, -1, -2)
-
-
-def _residuals(sqrt_info: FloatArray, E: SE3) -> tuple[FloatArray, FloatArray]:
-    """Error vectors ``e = Log(E)`` and whitened residuals ``r = L e``, each (m, 6)."""
-    e = E.log()
-    return e, np.einsum("mij,mj->mi", sqrt_info, e)
-
-
-def _edge_terms(sqrt_info: FloatArray, E: SE3) -> tuple[float, FloatArray, FloatArray]:
-    """Squared norm, Jacobian for the normal matrix and exact gradient of edges with error E.
-
-    The gradient ``Jr^-T(e) L^T r`` with respect to a right perturbation of ``E`` is exact, so
-    the solver converges to the true optimum. The normal matrix uses ``L (I + ad(e)/2)``, the
-    inverse Jacobian to first order: its error is O(|e|^2), of the order that Gauss–Newton
-    neglects anyway, and it costs a fifth of the exact one.
-    """
-    e, r = _residuals(sqrt_info, E)
-    J = sqrt_info + 0.5 * (sqrt_info @ ad(e))
-    g = right_jacobian_inv_transpose_apply(e, np.einsum("mji,mj->mi", sqrt_info, r))
-    return float(np.einsum("mi,mi->", r, r)), J, g
+    """Transposes of a stack of matrices, contiguous: numpy's matmul on a transposed view is
+    several times slower than a copy followed by the product."""
+    return np.ascontiguousarray(np.swapaxes(J, -1, -2))
 
 
 def _times_adjoint_inv(J: FloatArray, T: SE3) -> FloatArray:
@@ -168,139 +239,120 @@ def _adjoint_inv_transpose_apply(T: SE3, u: FloatArray) -> FloatArray:
     return np.concatenate([Ru1, Ru2 + _cross(T.translation, Ru1)], axis=1)
 
 
+def _vertices(state: State) -> SE3:
+    return SE3.concatenate([state.hand, state.obj])
+
+
 def evaluate_cost(problem: CorrectionProblem, state: State) -> float:
     """``1/2 sum |L e|^2`` over all edges."""
-    total = 0.0
-    for u, X in ((problem.hand_prior, state.hand), (problem.object_prior, state.obj)):
-        if len(u.index):
-            _, r = _residuals(u.sqrt_info, u.measurement.inv() @ X[u.index])
-            total += float(np.einsum("mi,mi->", r, r))
-    for c, X in ((problem.hand_smooth, state.hand), (problem.object_smooth, state.obj)):
-        if len(c.measurement):
-            _, r = _residuals(c.sqrt_info, c.measurement.inv() @ (X[:-1].inv() @ X[1:]))
-            total += float(np.einsum("mi,mi->", r, r))
-    g = problem.grasp_edges
-    if len(g.index):
-        E = state.grasp[g.segment].inv() @ (state.obj[g.index].inv() @ state.hand[g.index])
-        _, r = _residuals(g.sqrt_info, E)
-        total += float(np.einsum("mi,mi->", r, r))
-    return 0.5 * total
+    return _evaluate(_prepare(problem), _vertices(state), state.grasp).cost
+
+
+def _gradient(
+    edges: _Edges, res: _Residuals, A: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The exact gradient ``J^T r``: of the vertices (2n, 6) and grasps (k, 6), and per edge.
+
+    Every edge's error ``e`` has the derivative ``Jr^-1(e)`` with respect to a right
+    perturbation of its error pose; the vertices' derivatives follow by the adjoint:
+
+    * unary (eq. 1), ``Log(Z^-1 X)``: ``Jr^-1(e)``;
+    * binary (eq. 2), ``Log(Z^-1 X_i^-1 X_j)``: ``X_j``: ``Jr^-1(e)``,
+      ``X_i``: ``-Jr^-1(e) Ad(X_j^-1 X_i)``;
+    * ternary (eq. 3), ``Log(G^-1 O^-1 H)``: ``H``: ``Jr^-1(e)``, ``O``:
+      ``-Jr^-1(e) Ad(H^-1 O)``, ``G``: ``-Jr^-1(e) Ad(E^-1)``.
+    """
+    n, k = edges.n, edges.k
+    su, sb, sg = edges.sections
+    mb, mg = 2 * n - 1, len(edges.g_frame)
+    L = edges.sqrt_info
+    grad = right_jacobian_inv_transpose_apply(
+        res.e, np.einsum("mji,mj->mi", L, res.r), A, tolerance=1e-13
+    )
+    gg = grad[sg]
+    other_g = -_adjoint_inv_transpose_apply(res.others, np.concatenate([grad[sb], gg, gg]))
+    gx = np.zeros((2 * n, 6))
+    gx[edges.u_index] += grad[su]
+    gx[1:] += grad[sb]
+    gx[:-1] += other_g[:mb]
+    bg = np.zeros((k, 6))
+    if mg:
+        f = edges.g_frame
+        gx[f] += gg
+        gx[n + f] += other_g[mb : mb + mg]
+        gG = other_g[mb + mg :]
+        for s in range(k):
+            bg[s] = gG[edges.g_segment == s].sum(axis=0)
+    return gx, bg, grad
+
+
+def _linearize(edges: _Edges, res: _Residuals) -> _Linearization:
+    """Normal-equation blocks and gradient from the residuals of :func:`_evaluate`.
+
+    The gradient is exact (:func:`_gradient`), so the solver converges to the true optimum.
+    The normal matrix uses ``L (I + ad(e)/2)``, the inverse Jacobian ``Jr^-1(e)`` to first
+    order: its error is O(|e|^2), of the order that Gauss–Newton neglects anyway, and it costs
+    a fifth of the exact one.
+    """
+    n, k = edges.n, edges.k
+    su, sb, sg = edges.sections
+    mb, mg = 2 * n - 1, len(edges.g_frame)
+    L = edges.sqrt_info
+    A = ad(res.e)
+    gx, bg, _ = _gradient(edges, res, A)
+    J = L + 0.5 * (L @ A)
+    Jg = J[sg]
+    other = -_times_adjoint_inv(np.concatenate([J[sb], Jg, Jg]), res.others)
+    Ji, JO, JG = other[:mb], other[mb : mb + mg], other[mb + mg :]
+
+    Dv = np.zeros((2 * n, 6, 6))  # diagonal 6x6 block of every vertex
+    big = np.zeros((n, 29, 12))
+    Ju = J[su]
+    Dv[edges.u_index] += _t(Ju) @ Ju
+    # binary: X_i = vertex i, X_j = vertex i + 1
+    Jj = J[sb]
+    JjT = _t(Jj)
+    Dv[:-1] += _t(Ji) @ Ji
+    Dv[1:] += JjT @ Jj
+    off = JjT @ Ji  # block (j, i)
+    big[:-1, 12:18, 0:6] = off[: n - 1]
+    big[:-1, 18:24, 6:12] = off[n:]
+    C = np.zeros((k, 6, 6))
+    B = np.zeros((mg, 12, 6))
+    if mg:
+        f = edges.g_frame
+        JHT, JOT = _t(Jg), _t(JO)
+        Dv[f] += JHT @ Jg
+        Dv[n + f] += JOT @ JO
+        big[f, 6:12, 0:6] = JOT @ Jg
+        B[:, :6] = JHT @ JG
+        B[:, 6:] = JOT @ JG
+        CG = _t(JG) @ JG
+        for s in range(k):
+            C[s] = CG[edges.g_segment == s].sum(axis=0)
+    big[:, 0:6, 0:6] = Dv[:n]
+    big[:, 6:12, 6:12] = Dv[n:]
+    return _Linearization(res.cost, big, B, C, gx, bg)
 
 
 def linearize(problem: CorrectionProblem, state: State) -> _Linearization:
     """Cost, normal-equation blocks and gradient at ``state``."""
-    n, k = problem.n_frames, problem.n_grasps
-    DH, DO, DOH = np.zeros((n, 6, 6)), np.zeros((n, 6, 6)), np.zeros((n, 6, 6))
-    bH, bO = np.zeros((n, 6)), np.zeros((n, 6))
-    cost = 0.0
-    H, O = state.hand, state.obj
-
-    # unary edges (eq. 1): d e / d X = Jr^-1(e)
-    for u, X, D, b in ((problem.hand_prior, H, DH, bH), (problem.object_prior, O, DO, bO)):
-        if len(u.index):
-            c, J, g = _edge_terms(u.sqrt_info, u.measurement.inv() @ X[u.index])
-            D[u.index] += _t(J) @ J
-            b[u.index] += g
-            cost += c
-
-    # binary edges (eq. 2) between consecutive poses: X_j: Jr^-1(e), X_i: -Jr^-1(e) Ad(X_j^-1 X_i)
-    Ls = []
-    chains = ((problem.hand_smooth, H, DH, bH), (problem.object_smooth, O, DO, bO))
-    for ch, X, D, b in chains:
-        if n < 2:
-            Ls.append(np.zeros((0, 6, 6)))
-            continue
-        rel = X[:-1].inv() @ X[1:]
-        c, Jj, g = _edge_terms(ch.sqrt_info, ch.measurement.inv() @ rel)
-        Ji = -_times_adjoint_inv(Jj, rel)
-        JjT = _t(Jj)
-        D[:-1] += _t(Ji) @ Ji
-        D[1:] += JjT @ Jj
-        Ls.append(JjT @ Ji)
-        b[1:] += g
-        b[:-1] -= _adjoint_inv_transpose_apply(rel, g)
-        cost += c
-
-    # ternary edges (eq. 3): H: Jr^-1(e), O: -Jr^-1(e) Ad(H^-1 O), G: -Jr^-1(e) Ad(E^-1)
-    ge = problem.grasp_edges
-    C = np.zeros((k, 6, 6))
-    bg = np.zeros((k, 6))
-    B = np.zeros((len(ge.index), 12, 6))
-    if len(ge.index):
-        idx = ge.index
-        rel = O[idx].inv() @ H[idx]
-        E = state.grasp[ge.segment].inv() @ rel
-        c, JH, g = _edge_terms(ge.sqrt_info, E)
-        JO = -_times_adjoint_inv(JH, rel)
-        JG = -_times_adjoint_inv(JH, E)
-        JHT, JOT = _t(JH), _t(JO)
-        DH[idx] += JHT @ JH
-        DO[idx] += JOT @ JO
-        DOH[idx] += JOT @ JH
-        B[:, :6] = JHT @ JG
-        B[:, 6:] = JOT @ JG
-        bH[idx] += g
-        bO[idx] -= _adjoint_inv_transpose_apply(rel, g)
-        CG = _t(JG) @ JG
-        gG = -_adjoint_inv_transpose_apply(E, g)
-        for s in range(k):
-            sel = ge.segment == s
-            C[s] = CG[sel].sum(axis=0)
-            bg[s] = gG[sel].sum(axis=0)
-        cost += c
-    return _Linearization(
-        0.5 * cost, DH, DO, DOH, Ls[0], Ls[1], B, C, np.concatenate([bH, bO], axis=1), bg
-    )
+    edges = _prepare(problem)
+    return _linearize(edges, _evaluate(edges, _vertices(state), state.grasp))
 
 
-class _BandIndex:
-    """Flat index maps from the 6 x 6 blocks into LAPACK's lower band storage.
+def _band(lin: _Linearization) -> FloatArray:
+    """LAPACK's lower band of ``A``, (18, 12 n), Fortran order: ``ab[d, j] = A[j + d, j]``.
 
-    The band is kept in Fortran order, ``ab[d, j] = A[j + d, j]`` at flat position
-    ``d + (BANDWIDTH + 1) * j``, so that LAPACK uses it without a copy.
+    Element ``(d, 12 i + c)`` is ``big[i, c + d, c]``: a strided view, copied once.
     """
-
-    def __init__(self, n: int):
-        self.N = _BLOCK * n
-        ld = BANDWIDTH + 1
-        r6, c6 = np.repeat(np.arange(6), 6), np.tile(np.arange(6), 6)
-        low = r6 >= c6
-        i = np.arange(n)[:, None]
-        src_low = (i * 36 + r6[low] * 6 + c6[low]).ravel()
-        src_all = (i * 36 + r6 * 6 + c6).ravel()
-
-        def dst(row0: int, col0: int, rr: np.ndarray, cc: np.ndarray, blocks: np.ndarray):
-            rows = blocks * _BLOCK + row0 + rr
-            cols = i[: len(blocks)] * _BLOCK + col0 + cc
-            return ((rows - cols) + ld * cols).ravel()
-
-        self.src_low, self.src_all = src_low, src_all
-        self.dst_h = dst(0, 0, r6[low], c6[low], i)
-        self.dst_o = dst(6, 6, r6[low], c6[low], i)
-        self.dst_oh = dst(6, 0, r6, c6, i)
-        j = i[:-1]
-        self.src_off = src_all[: 36 * (n - 1)]
-        self.dst_lh = dst(0, 0, r6, c6, j + 1)
-        self.dst_lo = dst(6, 6, r6, c6, j + 1)
-
-    def assemble(self, lin: _Linearization, diagonal: FloatArray) -> FloatArray:
-        """The band of the frame block, with ``diagonal`` (N,) on its main diagonal."""
-        flat = np.zeros((BANDWIDTH + 1) * self.N)
-        flat[self.dst_h] = lin.DH.reshape(-1)[self.src_low]
-        flat[self.dst_o] = lin.DO.reshape(-1)[self.src_low]
-        flat[self.dst_oh] = lin.DOH.reshape(-1)[self.src_all]
-        if len(lin.LH):
-            flat[self.dst_lh] = lin.LH.reshape(-1)[self.src_off]
-            flat[self.dst_lo] = lin.LO.reshape(-1)[self.src_off]
-        ab = flat.reshape((BANDWIDTH + 1, self.N), order="F")
-        ab[0] = diagonal
-        return ab
-
-
-def _frame_diagonal(lin: _Linearization) -> FloatArray:
-    dh = np.einsum("nii->ni", lin.DH)
-    do = np.einsum("nii->ni", lin.DO)
-    return np.concatenate([dh, do], axis=1).reshape(-1)
+    big = lin.big
+    n = big.shape[0]
+    st = big.strides
+    view = np.lib.stride_tricks.as_strided(
+        big, shape=(n, 12, BANDWIDTH + 1), strides=(st[0], st[1] + st[2], st[1]), writeable=False
+    )
+    return np.ascontiguousarray(view).reshape(n * 12, BANDWIDTH + 1).T
 
 
 def _tbtrs(cb: FloatArray, rhs: FloatArray, trans: str) -> FloatArray:
@@ -310,79 +362,145 @@ def _tbtrs(cb: FloatArray, rhs: FloatArray, trans: str) -> FloatArray:
     return np.asarray(x)
 
 
-def solve_normal_equations(
-    problem: CorrectionProblem,
-    lin: _Linearization,
-    band: _BandIndex,
-    lam: float,
-    min_diagonal: float,
-) -> tuple[FloatArray, FloatArray]:
-    """Solve the damped normal equations ``(J'J + lam diag(J'J)) d = -J'r``.
+#: rows added per step when following a Schur column's forward substitution past its segment
+_TAIL_CHUNK = 12 * 64
+#: a Schur column's tail is dropped once its last rows fall below this fraction of its peak
+_TAIL_TOLERANCE = 1e-17
 
-    With ``A = L L'`` (banded Cholesky) and ``W = L^-1 B``: ``S = C - W'W``,
-    ``g = S^-1 (c - W' w)`` with ``w = L^-1 a``, and ``x = L^-T (w - W g)``. ``B``'s columns of
-    grasp ``s`` are zero above the segment's first frame, so ``W``'s are too, and the forward
-    substitution for them starts there.
 
-    Returns
-    -------
-    dx : ndarray, shape (n, 12)
-    dg : ndarray, shape (k, 6)
+def _forward_local(cb: FloatArray, rhs: FloatArray, r0: int) -> FloatArray:
+    """Solve ``L y = b`` for ``b`` zero outside rows ``[r0, r0 + len(rhs))``.
+
+    ``y`` is zero above ``r0``; below the support of ``b`` it follows the homogeneous
+    recurrence of the factor, which decays along the chain wherever there are observations. It
+    is followed chunk by chunk until its last ``BANDWIDTH`` rows are below ``_TAIL_TOLERANCE``
+    of its peak (contributions under double precision), or to the end. Returns ``y`` from row
+    ``r0`` on, as far as computed.
+    """
+    N, b = cb.shape[1], BANDWIDTH
+    end = min(r0 + len(rhs) + _TAIL_CHUNK, N)
+    first = np.zeros((end - r0, rhs.shape[1]), order="F")
+    first[: len(rhs)] = rhs
+    parts = [_tbtrs(cb[:, r0:end], first, "N")]
+    peak = float(np.abs(parts[0]).max(initial=0.0))
+    jj, ii = np.meshgrid(np.arange(b), np.arange(b))
+    upper = jj >= ii
+    while end < N:
+        last = parts[-1][-b:]
+        if float(np.abs(last).max()) <= _TAIL_TOLERANCE * peak:
+            break
+        nxt = min(end + _TAIL_CHUNK, N)
+        # coupling of rows end + i to rows end - b + j of the factor: L[end + i, end - b + j]
+        M = np.where(upper, cb[np.where(upper, b + ii - jj, 0), end - b + jj], 0.0)
+        rhs2 = np.zeros((nxt - end, rhs.shape[1]), order="F")
+        rhs2[:b] = -(M @ last)
+        parts.append(_tbtrs(cb[:, end:nxt], rhs2, "N"))
+        end = nxt
+    return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+
+@dataclass(eq=False)
+class _Factor:
+    """The damped normal matrix, factored: banded Cholesky of ``A`` and the Schur complement.
+
+    With ``A = L L'`` and ``W = L^-1 B``: ``S = C - W'W``; for a gradient ``(a, c)`` the step
+    is ``g = S^-1 (-c - W' w)`` with ``w = -L^-1 a``, and ``x = L^-T (w - W g)``.
+    """
+
+    n: int
+    cb: FloatArray  # LAPACK band of L
+    starts: list[int]  # first row of each grasp's columns of W
+    W: list[FloatArray]  # (rows, 6) each
+    S_factor: tuple[FloatArray, bool] | None
+
+    def solve(self, bx: FloatArray, bg: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The step ``-(J'J + damping)^-1 (bx, bg)``: dx (n, 12), dg (k, 6)."""
+        w = _tbtrs(self.cb, -bx.reshape(-1, 1), "N")[:, 0]
+        k = len(self.W)
+        if k == 0 or self.S_factor is None:
+            return _tbtrs(self.cb, w[:, None], "T")[:, 0].reshape(self.n, _BLOCK), np.zeros((0, 6))
+        rhs_g = -bg.reshape(-1).copy()
+        for s, (r0, Ws) in enumerate(zip(self.starts, self.W, strict=True)):
+            rhs_g[6 * s : 6 * s + 6] -= Ws.T @ w[r0 : r0 + len(Ws)]
+        dg = cho_solve(self.S_factor, rhs_g, check_finite=False)
+        for s, (r0, Ws) in enumerate(zip(self.starts, self.W, strict=True)):
+            w[r0 : r0 + len(Ws)] -= Ws @ dg[6 * s : 6 * s + 6]
+        dx = _tbtrs(self.cb, w[:, None], "T")[:, 0]
+        return dx.reshape(self.n, _BLOCK), dg.reshape(k, 6)
+
+
+def _factorize(edges: _Edges, lin: _Linearization, lam: float, min_diagonal: float) -> _Factor:
+    """Factor ``J'J + lam diag(J'J)`` (Marquardt's damping, floored at ``min_diagonal``).
+
+    Grasp ``s``'s columns of ``B`` are zero outside its segment, so its columns of ``W`` are
+    zero above the segment and decay below it (:func:`_forward_local`): the elimination costs
+    O(n) plus a decay length per grasp, however many grasps there are.
 
     Raises
     ------
     numpy.linalg.LinAlgError
         If the damped system is not positive definite.
     """
-    n, k = problem.n_frames, problem.n_grasps
-    N = band.N
-    d = _frame_diagonal(lin)
-    ab = band.assemble(lin, d + lam * np.maximum(d, min_diagonal))
+    n, k = edges.n, edges.k
+    ab = _band(lin)
+    d = ab[0].copy()
+    ab[0] = d + lam * np.maximum(d, min_diagonal)
     cb, info = dpbtrf(ab, lower=1, overwrite_ab=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"normal equations not positive definite (info {info})")
-    w = _tbtrs(cb, -lin.bx.reshape(N, 1), "N")[:, 0]
     if k == 0:
-        return _tbtrs(cb, w[:, None], "T")[:, 0].reshape(n, _BLOCK), np.zeros((0, 6))
-    ge = problem.grasp_edges
+        return _Factor(n, cb, [], [], None)
     starts, W = [], []
     for s in range(k):
-        sel = ge.segment == s
-        first = int(ge.index[sel].min())
-        rows = np.zeros((n - first, _BLOCK, 6))
-        rows[ge.index[sel] - first] = lin.B[sel]
-        r0 = first * _BLOCK
-        W.append(_tbtrs(cb[:, r0:], np.asfortranarray(rows.reshape(-1, 6)), "N"))
-        starts.append(r0)
+        sel = edges.g_segment == s
+        first = edges.g_first[s]
+        frames = edges.g_frame[sel]
+        rows = np.zeros((int(frames.max()) + 1 - first, _BLOCK, 6))
+        rows[frames - first] = lin.B[sel]
+        W.append(_forward_local(cb, rows.reshape(-1, 6), first * _BLOCK))
+        starts.append(first * _BLOCK)
     S = np.zeros((6 * k, 6 * k))
-    rhs_g = -lin.bg.reshape(-1)
     for s in range(k):
         blk = lin.C[s]
         S[6 * s : 6 * s + 6, 6 * s : 6 * s + 6] = blk + np.diag(
             lam * np.maximum(np.diag(blk), min_diagonal)
         )
-        rhs_g[6 * s : 6 * s + 6] -= W[s].T @ w[starts[s] :]
         for t in range(s + 1):
-            r0 = max(starts[s], starts[t])
-            Sst = W[s][r0 - starts[s] :].T @ W[t][r0 - starts[t] :]
+            lo = max(starts[s], starts[t])
+            hi = min(starts[s] + len(W[s]), starts[t] + len(W[t]))
+            if hi <= lo:
+                continue
+            Sst = W[s][lo - starts[s] : hi - starts[s]].T @ W[t][lo - starts[t] : hi - starts[t]]
             S[6 * s : 6 * s + 6, 6 * t : 6 * t + 6] -= Sst
             if t != s:
                 S[6 * t : 6 * t + 6, 6 * s : 6 * s + 6] -= Sst.T
-    dg = cho_solve(cho_factor(S, check_finite=False), rhs_g, check_finite=False)
-    v = w.copy()
-    for s in range(k):
-        v[starts[s] :] -= W[s] @ dg[6 * s : 6 * s + 6]
-    dx = _tbtrs(cb, v[:, None], "T")[:, 0]
-    return dx.reshape(n, _BLOCK), dg.reshape(k, 6)
+    return _Factor(n, cb, starts, W, cho_factor(S, check_finite=False))
+
+
+def solve_normal_equations(
+    edges: _Edges, lin: _Linearization, lam: float, min_diagonal: float
+) -> tuple[FloatArray, FloatArray]:
+    """Solve the damped normal equations ``(J'J + lam diag(J'J)) d = -J'r``.
+
+    Returns
+    -------
+    dx : ndarray, shape (n, 12)
+    dg : ndarray, shape (k, 6)
+    """
+    return _factorize(edges, lin, lam, min_diagonal).solve(lin.bx, lin.bg)
+
+
+def _retract(X: SE3, G: SE3, dx: FloatArray, dg: FloatArray) -> tuple[SE3, SE3]:
+    n = len(X) // 2
+    dv = np.concatenate([dx[:, :6], dx[:, 6:]]) if n else np.zeros((0, 6))
+    return X @ SE3.exp(dv), (G @ SE3.exp(dg) if len(dg) else G)
 
 
 def retract(state: State, dx: FloatArray, dg: FloatArray) -> State:
-    """``X . Exp(delta)`` for every vertex."""
-    return State(
-        state.hand @ SE3.exp(dx[:, :6]),
-        state.obj @ SE3.exp(dx[:, 6:]),
-        state.grasp @ SE3.exp(dg) if len(dg) else state.grasp,
-    )
+    """``X . Exp(delta)`` for every vertex; ``dx`` is (n, 12) ``[hand, object]``, ``dg`` (k, 6)."""
+    X, G = _retract(_vertices(state), state.grasp, dx, dg)
+    n = len(state.hand)
+    return State(X[:n], X[n:], G)
 
 
 def solve(
@@ -403,52 +521,76 @@ def solve(
     """
     opt = options or SolverOptions()
     t0 = time.perf_counter()
-    band = _BandIndex(problem.n_frames)
-    state = State(problem.hand, problem.obj, problem.grasp)
-    lin = linearize(problem, state)
-    costs = [lin.cost]
+    edges = _prepare(problem)
+    X, G = _vertices(State(problem.hand, problem.obj, problem.grasp)), problem.grasp
+    res = _evaluate(edges, X, G)
+    costs = [res.cost]
     lam = opt.initial_lambda
     iterations = accepted = 0
-    converged = lin.cost <= opt.absolute_tolerance
+    converged = res.cost <= opt.absolute_tolerance
+    factor: _Factor | None = None
+    fresh = True  # refactor the normal matrix at the current state
     while not converged and iterations < opt.max_iterations:
         iterations += 1
-        try:
-            dx, dg = solve_normal_equations(problem, lin, band, lam, opt.min_diagonal)
-        except (LinAlgError, np.linalg.LinAlgError):
-            lam *= opt.lambda_factor
-            log.debug("LM: system not positive definite, lambda -> %.3g", lam)
-            continue
-        # the Gauss-Newton model's decrease, -g'd/2 (exact for lambda -> 0): once it is below
+        if fresh or factor is None:
+            lin = _linearize(edges, res)
+            bx, bg = lin.bx, lin.bg
+            try:
+                factor = _factorize(edges, lin, lam, opt.min_diagonal)
+            except (LinAlgError, np.linalg.LinAlgError):
+                lam *= opt.lambda_factor
+                log.debug("LM: system not positive definite, lambda -> %.3g", lam)
+                continue
+            refreshed = True
+        else:
+            gx, bg, _ = _gradient(edges, res)
+            bx = np.concatenate([gx[: edges.n], gx[edges.n :]], axis=1)
+            refreshed = False
+        dx, dg = factor.solve(bx, bg)
+        # the quadratic model's decrease, -g'd/2 (exact for lambda -> 0): once it is below
         # the tolerance, the step is not worth evaluating
-        predicted = -0.5 * (float(lin.bx.ravel() @ dx.ravel()) + float(lin.bg.ravel() @ dg.ravel()))
-        if predicted <= opt.relative_tolerance * lin.cost:
+        predicted = -0.5 * (float(bx.ravel() @ dx.ravel()) + float(bg.ravel() @ dg.ravel()))
+        if predicted <= opt.relative_tolerance * res.cost:
             converged = True
             break
-        candidate = retract(state, dx, dg)
-        new = linearize(problem, candidate)
+        Xc, Gc = _retract(X, G, dx, dg)
+        new = _evaluate(edges, Xc, Gc)
         log.debug(
-            "LM iteration %d: cost %.9g -> %.9g (lambda %.3g)", iterations, lin.cost, new.cost, lam
+            "LM %d: cost %.9g -> %.9g (lambda %.3g, %s normal matrix)",
+            iterations,
+            res.cost,
+            new.cost,
+            lam,
+            "new" if refreshed else "reused",
         )
-        if new.cost <= lin.cost:
-            decrease = lin.cost - new.cost
-            state, lin = candidate, new
+        if new.cost <= res.cost:
+            decrease = res.cost - new.cost
+            X, G, res = Xc, Gc, new
             accepted += 1
-            costs.append(lin.cost)
-            lam = max(lam / opt.lambda_factor, 1e-12)
-            if decrease <= opt.relative_tolerance * costs[-2] or lin.cost <= opt.absolute_tolerance:
+            costs.append(new.cost)
+            if refreshed:
+                lam = max(lam / opt.lambda_factor, 1e-12)
+            if decrease <= opt.relative_tolerance * costs[-2] or new.cost <= opt.absolute_tolerance:
                 converged = True
+            # the normal matrix changes little near the optimum: reuse its factor while the
+            # steps it gives keep their promise (the gradient stays exact, so does the optimum)
+            fresh = accepted < opt.fresh_steps or decrease < 0.5 * predicted
+        elif not refreshed:
+            fresh = True  # the reused factor failed: make a new one here
         else:
-            if new.cost - lin.cost <= opt.relative_tolerance * lin.cost:
+            if new.cost - res.cost <= opt.relative_tolerance * res.cost:
                 converged = True  # a rounding-level increase: at the optimum to precision
                 continue
             lam *= opt.lambda_factor
             if lam > 1e12:
                 converged = True  # no further decrease possible: at the optimum to precision
+    n = problem.n_frames
+    state = State(X[:n], X[n:], G)
     summary = SolverSummary(
         iterations=iterations,
         accepted=accepted,
         initial_cost=costs[0],
-        final_cost=lin.cost,
+        final_cost=costs[-1],
         converged=converged,
         seconds=time.perf_counter() - t0,
         costs=tuple(costs),

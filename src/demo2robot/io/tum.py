@@ -146,7 +146,7 @@ def write_tum(path: str | Path, trajectory: Trajectory, header: str | None = Non
 def write_segments_csv(
     path: str | Path,
     timestamps: np.ndarray,
-    labels: Sequence[str],
+    labels: Sequence[str] | np.ndarray,
     hand_observed: np.ndarray,
     object_observed: np.ndarray,
 ) -> None:

@@ -1,0 +1,217 @@
+"""The ``demo2robot`` command line: a thin layer over the library.
+
+Known bad input ends a command with one line on stderr and exit code 2 (see ``DESIGN.md``).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import numpy as np
+import typer
+
+from demo2robot.correct import CorrectOptions
+from demo2robot.errors import InputError
+from demo2robot.pipeline import (
+    CorrectedDemonstration,
+    PipelineOptions,
+    correct_files,
+    write_outputs,
+)
+from demo2robot.segment import SegmentOptions
+
+app = typer.Typer(
+    help="Robot learning of manipulation actions from observed human demonstrations.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+log = logging.getLogger("demo2robot")
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: exit code for bad input (DESIGN.md)
+EXIT_INPUT = 2
+
+
+def _guard(fn: F) -> F:
+    """Turn :class:`InputError` into one line on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except InputError as exc:
+            typer.echo(f"demo2robot: error: {exc}", err=True)
+            raise typer.Exit(EXIT_INPUT) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+@app.callback()
+def _main(
+    verbose: Annotated[
+        int, typer.Option("--verbose", "-v", count=True, help="More logging (-v info, -vv debug).")
+    ] = 0,
+) -> None:
+    level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", force=True)
+
+
+DeltaP = Annotated[
+    float, typer.Option("--delta-p", help="Segmentation threshold on v_hand.v_object (m²/s²).")
+]
+HandSigma = Annotated[
+    tuple[float, float],
+    typer.Option("--hand-sigma", help="Hand tracker accuracy: metres and degrees."),
+]
+ObjectSigma = Annotated[
+    tuple[float, float],
+    typer.Option("--object-sigma", help="Object tracker accuracy: metres and degrees."),
+]
+
+
+def _options(delta_p: float, hand_sigma: tuple[float, float], object_sigma: tuple[float, float]):
+    values = {
+        "--delta-p": delta_p,
+        "--hand-sigma": hand_sigma[0],
+        "--object-sigma": object_sigma[0],
+    }
+    for name, v in {
+        **values,
+        "--hand-sigma deg": hand_sigma[1],
+        "--object-sigma deg": object_sigma[1],
+    }.items():
+        if not np.isfinite(v) or v <= 0:
+            raise InputError(f"{name.split()[0]} must be positive, got {v}")
+    return PipelineOptions(
+        segment=SegmentOptions(delta_p=delta_p),
+        correct=CorrectOptions(
+            hand_sigma_position=hand_sigma[0],
+            hand_sigma_rotation=float(np.deg2rad(hand_sigma[1])),
+            object_sigma_position=object_sigma[0],
+            object_sigma_rotation=float(np.deg2rad(object_sigma[1])),
+        ),
+    )
+
+
+def _report(demo: CorrectedDemonstration, out: Path) -> None:
+    s = demo.result.summary
+    n_seg = len(demo.result.segments)
+    typer.echo(
+        f"{len(demo.hand)} stamps, {n_seg} manipulation segment{'s' * (n_seg != 1)}; "
+        f"LM {s.iterations} iterations, cost {s.initial_cost:.6g} -> {s.final_cost:.6g} "
+        f"({s.seconds * 1e3:.0f} ms); wrote {out}"
+    )
+
+
+@app.command("correct")
+@_guard
+def correct_cmd(
+    hand: Annotated[Path, typer.Argument(help="Raw hand trajectory (TUM or CSV).")],
+    obj: Annotated[Path, typer.Argument(metavar="OBJECT", help="Raw object trajectory.")],
+    out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")],
+    delta_p: DeltaP = 0.002,
+    hand_sigma: HandSigma = (0.005, 3.0),
+    object_sigma: ObjectSigma = (0.002, 1.5),
+    figure: Annotated[bool, typer.Option(help="Also write correction.png.")] = False,
+) -> None:
+    """Time-match, segment and correct a hand/object pair (paper §IV).
+
+    Writes OUT/hand.tum, OUT/object.tum (one timeline), OUT/segments.csv and OUT/grasp.json,
+    all or nothing.
+    """
+    opts = _options(delta_p, hand_sigma, object_sigma)
+    demo = correct_files(hand, obj, opts)
+    writers = [functools.partial(_write_figure, demo, opts.segment.delta_p, None)] if figure else []
+    _report(demo, write_outputs(demo, out, writers))
+
+
+def _write_figure(
+    demo: CorrectedDemonstration, delta_p: float, truth: tuple[Any, Any] | None, folder: Path
+) -> None:
+    from demo2robot.plots import correction_figure
+
+    fig = correction_figure(
+        demo.hand,
+        demo.obj,
+        demo.result.hand,
+        demo.result.obj,
+        demo.segmentation,
+        delta_p,
+        *(truth or (None, None)),
+    )
+    fig.savefig(folder / "correction.png", dpi=120)
+
+
+def example_folder() -> Path:
+    """The bundled example demonstration (a simulated door, with ground truth)."""
+    return Path(str(resources.files("demo2robot") / "data" / "example_door"))
+
+
+@app.command("demo")
+@_guard
+def demo_cmd(
+    out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")] = Path(
+        "demo2robot-out"
+    ),
+    folder: Annotated[
+        Path | None,
+        typer.Option(help="A demonstration folder (hand.tum, object.tum); default: bundled."),
+    ] = None,
+) -> None:
+    """Run the whole chain on a demonstration folder (default: the bundled door example).
+
+    Writes the outputs of `correct` and correction.png; with ground truth beside the input
+    (truth_hand.tum, truth_object.tum, as `simulate` writes them) it also reports the errors.
+    """
+    from demo2robot.evaluation import compare_to_truth, read_truth
+
+    src = folder or example_folder()
+    demo = correct_files(src / "hand.tum", src / "object.tum")
+    truth = read_truth(src)
+    delta_p = SegmentOptions().delta_p
+    truth_pair = (truth.hand, truth.obj) if truth is not None else None
+    writer = functools.partial(_write_figure, demo, delta_p, truth_pair)
+    _report(demo, write_outputs(demo, out, [writer]))
+    if truth is not None:
+        typer.echo(compare_to_truth(demo, truth).format())
+
+
+@app.command("simulate")
+@_guard
+def simulate_cmd(
+    task: Annotated[str, typer.Argument(help="door, drawer or box.")],
+    out: Annotated[Path, typer.Option("--output", "-o", help="Demonstration folder to write.")],
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    hand_gap: Annotated[
+        float | None, typer.Option(help="Occlude the hand this long (s) mid-manipulation.")
+    ] = None,
+) -> None:
+    """Write a simulated demonstration (raw tracker streams and the ground truth)."""
+    from demo2robot.io.outputs import atomic_directory
+    from demo2robot.sim import TASKS, simulate, write_demonstration
+
+    if task not in TASKS:
+        raise InputError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    try:
+        demo = simulate(task, seed, hand_gap_in_manipulation=hand_gap)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    with atomic_directory(out) as tmp:
+        write_demonstration(demo, tmp)
+    typer.echo(f"wrote {task} demonstration (seed {seed}) to {out}")
+
+
+def main() -> None:
+    """Console entry point."""
+    app(prog_name="demo2robot")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

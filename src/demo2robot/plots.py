@@ -1,0 +1,133 @@
+"""Figures. Every function draws into the axes it is given and returns them."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from demo2robot.segment import Segmentation
+from demo2robot.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+_AXES = "xyz"
+
+
+def _shade_manipulation(ax: Axes, seg: Segmentation, t0: float) -> None:
+    for k, s in enumerate(seg.manipulation_slices):
+        ax.axvspan(
+            seg.timestamps[s.start] - t0,
+            seg.timestamps[s.stop - 1] - t0,
+            color="tab:green",
+            alpha=0.12,
+            label="manipulation" if k == 0 else None,
+        )
+
+
+def plot_positions(
+    ax: Axes,
+    raw: Trajectory,
+    corrected: Trajectory,
+    segmentation: Segmentation | None = None,
+    truth: Trajectory | None = None,
+    title: str = "",
+) -> Axes:
+    """Positions over time: observed samples (dots), corrected (lines), optional truth.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    raw : Trajectory
+        Time-matched input; only its observed samples are drawn.
+    corrected : Trajectory
+    segmentation : Segmentation, optional
+        Shades the manipulation segments.
+    truth : Trajectory, optional
+        Ground truth (dashed).
+    """
+    t0 = corrected.timestamps[0]
+    if segmentation is not None:
+        _shade_manipulation(ax, segmentation, t0)
+    obs = raw.observed
+    for k, color in enumerate(("tab:red", "tab:blue", "tab:gray")):
+        ax.plot(
+            raw.timestamps[obs] - t0,
+            raw.positions[obs, k],
+            ".",
+            ms=2,
+            color=color,
+            alpha=0.5,
+            label=f"{_AXES[k]} observed",
+        )
+        ax.plot(
+            corrected.timestamps - t0,
+            corrected.positions[:, k],
+            "-",
+            lw=1.2,
+            color=color,
+            label=f"{_AXES[k]} corrected",
+        )
+        if truth is not None:
+            ax.plot(truth.timestamps - t0, truth.positions[:, k], "--", lw=0.8, color="k")
+    if truth is not None:
+        ax.plot([], [], "--", lw=0.8, color="k", label="truth")
+    ax.set_ylabel("position (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=6, ncol=4, loc="best")
+    return ax
+
+
+def plot_segmentation(ax: Axes, segmentation: Segmentation, delta_p: float) -> Axes:
+    """The segmentation score ``v_hand . v_object`` with the threshold and the segments."""
+    t = segmentation.timestamps - segmentation.timestamps[0]
+    _shade_manipulation(ax, segmentation, segmentation.timestamps[0])
+    ax.plot(t, segmentation.score, lw=1.0, color="tab:purple", label="v_hand · v_object")
+    ax.axhline(delta_p, color="k", lw=0.8, ls=":", label=f"δp = {delta_p:g} m²/s²")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("m²/s²")
+    ax.legend(fontsize=6, loc="best")
+    return ax
+
+
+def plot_relative_position(
+    ax: Axes, hand: Trajectory, obj: Trajectory, segmentation: Segmentation, label: str
+) -> Axes:
+    """Hand position in the object's frame over the manipulation segments (mm from its mean)."""
+    H, O = hand.poses, obj.poses
+    t0 = hand.timestamps[0]
+    for s in segmentation.manipulation_slices:
+        rel = (O[s].inv() @ H[s]).translation
+        dev = np.linalg.norm(rel - rel.mean(axis=0), axis=1) * 1e3
+        ax.plot(hand.timestamps[s] - t0, dev, lw=1.0, label=label)
+        label = ""
+    ax.set_ylabel("|hand in object - mean| (mm)")
+    ax.set_xlabel("time (s)")
+    return ax
+
+
+def correction_figure(
+    hand: Trajectory,
+    obj: Trajectory,
+    hand_corrected: Trajectory,
+    obj_corrected: Trajectory,
+    segmentation: Segmentation,
+    delta_p: float,
+    truth_hand: Trajectory | None = None,
+    truth_object: Trajectory | None = None,
+) -> Figure:
+    """The figure of one corrected demonstration: hand, object, segmentation, grasp."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 9), layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True, height_ratios=[3, 3, 1.5, 1.5])
+    plot_positions(axes[0], hand, hand_corrected, segmentation, truth_hand, "hand")
+    plot_positions(axes[1], obj, obj_corrected, segmentation, truth_object, "object")
+    plot_segmentation(axes[2], segmentation, delta_p)
+    plot_relative_position(axes[3], hand, obj, segmentation, "matched input")
+    plot_relative_position(axes[3], hand_corrected, obj_corrected, segmentation, "corrected")
+    axes[3].legend(fontsize=6)
+    axes[3].set_yscale("symlog", linthresh=1.0)
+    return fig
