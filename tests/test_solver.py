@@ -273,3 +273,41 @@ def test_banded_schur_solve_matches_a_dense_solve(gap):
     dx, dg = solve_normal_equations(_prepare(p), lin, lam, 1e-6)
     got = np.concatenate([dx.ravel(), dg.ravel()])
     np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-11 * np.abs(expected).max())
+
+
+def test_schur_tail_reaching_the_end_of_the_chain():
+    """A segment ending a few frames before the last one: the tail's last chunk is short."""
+    from demo2robot.correct.solver import _TAIL_CHUNK, _prepare, solve_normal_equations
+
+    rng = np.random.default_rng(5)
+    # the first forward chunk covers the segment and _TAIL_CHUNK rows more, ending one frame
+    # (12 rows < BANDWIDTH) before the last: the next chunk is shorter than the coupling
+    n = _TAIL_CHUNK // 12 + 40
+    H, O = SE3.exp(rng.normal(scale=0.2, size=(n, 6))), SE3.exp(rng.normal(scale=0.2, size=(n, 6)))
+    eye = lambda m, w: np.broadcast_to(np.eye(6) * w, (m, 6, 6)).copy()  # noqa: E731
+    seg = np.arange(5, 39)
+    p = CorrectionProblem(
+        hand=H,
+        obj=O,
+        grasp=SE3.exp(rng.normal(scale=0.2, size=(1, 6))),
+        hand_prior=UnaryEdges(
+            np.arange(0, n, 3),
+            SE3.exp(rng.normal(scale=0.2, size=(len(range(0, n, 3)), 6))),
+            eye(len(range(0, n, 3)), 0.01),
+        ),
+        object_prior=UnaryEdges(
+            np.arange(n), SE3.exp(rng.normal(scale=0.2, size=(n, 6))), eye(n, 0.01)
+        ),
+        hand_smooth=ChainEdges(SE3.exp(rng.normal(scale=0.05, size=(n - 1, 6))), eye(n - 1, 50.0)),
+        object_smooth=ChainEdges(
+            SE3.exp(rng.normal(scale=0.05, size=(n - 1, 6))), eye(n - 1, 50.0)
+        ),
+        grasp_edges=GraspEdges(seg, np.zeros(len(seg), np.intp), eye(len(seg), 3.0)),
+    )
+    lin = linearize(p, State(p.hand, p.obj, p.grasp))
+    A, b = _dense_normal_equations(lin, n, 1, zip(seg, np.zeros(len(seg), int), strict=True))
+    expected = np.linalg.solve(A, -b)
+    dx, dg = solve_normal_equations(_prepare(p), lin, 0.0, 1e-6)
+    got = np.concatenate([dx.ravel(), dg.ravel()])
+    # weak priors and stiff chains (slow decay, condition ~1e7): both solves lose digits
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-8 * np.abs(expected).max())

@@ -393,7 +393,8 @@ def _forward_local(cb: FloatArray, rhs: FloatArray, r0: int) -> FloatArray:
         # coupling of rows end + i to rows end - b + j of the factor: L[end + i, end - b + j]
         M = np.where(upper, cb[np.where(upper, b + ii - jj, 0), end - b + jj], 0.0)
         rhs2 = np.zeros((nxt - end, rhs.shape[1]), order="F")
-        rhs2[:b] = -(M @ last)
+        rows = min(b, nxt - end)
+        rhs2[:rows] = -(M @ last)[:rows]
         parts.append(_tbtrs(cb[:, end:nxt], rhs2, "N"))
         end = nxt
     return np.concatenate(parts) if len(parts) > 1 else parts[0]

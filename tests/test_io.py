@@ -1,0 +1,113 @@
+"""TUM/CSV trajectory files: round trips and every kind of bad input."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from demo2robot.errors import InputError
+from demo2robot.io import read_trajectory, write_tum
+from demo2robot.trajectory import Trajectory
+
+HEADER = "timestamp tx ty tz qx qy qz qw"
+
+
+def write(tmp_path: Path, text: str, name: str = "t.tum") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@st.composite
+def trajectories(draw):
+    n = draw(st.integers(1, 30))
+    dt = draw(arrays(np.float64, n, elements=st.floats(1e-3, 1.0)))
+    t = 1.7e9 + np.cumsum(dt)
+    p = draw(arrays(np.float64, (n, 3), elements=st.floats(-10, 10)))
+    q = draw(arrays(np.float64, (n, 4), elements=st.floats(-1, 1)))
+    q[np.linalg.norm(q, axis=1) < 1e-3] = [0, 0, 0, 1]
+    return Trajectory(t, p, q)
+
+
+@settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=40)
+@given(trajectories())
+def test_tum_round_trip(tmp_path, traj):
+    path = tmp_path / "rt.tum"
+    write_tum(path, traj)
+    back = read_trajectory(path)
+    np.testing.assert_allclose(back.timestamps, traj.timestamps, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(back.positions, traj.positions, rtol=1e-8, atol=1e-8)
+    # the same rotations (the writer may store either sign)
+    dots = np.abs(np.einsum("ij,ij->i", back.quat_xyzw, traj.quat_xyzw))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-8)
+    assert back.observed.all()
+
+
+def test_comments_blank_lines_and_tabs(tmp_path):
+    p = write(tmp_path, f"# {HEADER}\n\n1.0 0 0 0 0 0 0 1\n  2.0\t1 2 3  0 0 1 0  # trailing\n")
+    t = read_trajectory(p)
+    np.testing.assert_array_equal(t.timestamps, [1.0, 2.0])
+    np.testing.assert_array_equal(t.positions[1], [1, 2, 3])
+
+
+def test_csv_with_header_in_any_order_and_extra_columns(tmp_path):
+    text = (
+        "qw,qx,qy,qz,timestamp,tx,ty,tz,confidence\n1,0,0,0,5.0,1,2,3,0.9\n0,1,0,0,6.0,4,5,6,0.8\n"
+    )
+    t = read_trajectory(write(tmp_path, text, "t.csv"))
+    np.testing.assert_array_equal(t.timestamps, [5.0, 6.0])
+    np.testing.assert_array_equal(t.positions, [[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(t.quat_xyzw, [[0, 0, 0, 1], [1, 0, 0, 0]])
+
+
+def test_sign_flipped_quaternions_are_accepted(tmp_path):
+    p = write(tmp_path, "1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 -1\n")
+    t = read_trajectory(p)
+    np.testing.assert_allclose(t.poses.rotation, np.broadcast_to(np.eye(3), (2, 3, 3)))
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "what"),
+    [
+        ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 1\n", 2, "expected 8 columns"),
+        ("1 0 0 0 0 0 0 1\n2 0 0 x 0 0 0 1\n", 2, "not a number: 'x'"),
+        ("1 0 0 0 0 0 0 1\n2 0 nan 0 0 0 0 1\n", 2, "NaN or infinite"),
+        ("1 0 0 0 0 0 0 1\n2 0 0 inf 0 0 0 1\n", 2, "NaN or infinite"),
+        ("# c\n1 0 0 0 0 0 0 0\n", 2, "zero quaternion"),
+        ("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", 2, "duplicate timestamp"),
+        ("2 0 0 0 0 0 0 1\n\n1 0 0 0 0 0 0 1\n", 3, "decreasing timestamp"),
+    ],
+)
+def test_bad_tum_lines_name_the_file_and_line(tmp_path, text, line, what):
+    p = write(tmp_path, text)
+    with pytest.raises(InputError) as err:
+        read_trajectory(p)
+    assert str(err.value).startswith(f"{p}:{line}: ")
+    assert what in str(err.value)
+
+
+def test_empty_missing_and_bad_csv_header(tmp_path):
+    with pytest.raises(InputError, match="no poses"):
+        read_trajectory(write(tmp_path, "# only a comment\n"))
+    with pytest.raises(InputError, match="cannot read file"):
+        read_trajectory(tmp_path / "missing.tum")
+    with pytest.raises(InputError, match=r"lacks column\(s\) qw"):
+        read_trajectory(write(tmp_path, "timestamp,tx,ty,tz,qx,qy,qz\n1,0,0,0,0,0,0\n", "b.csv"))
+    with pytest.raises(InputError, match=r"b2.csv:3: expected 8 columns, got 7"):
+        text = ",".join(HEADER.split()) + "\n1,0,0,0,0,0,0,1\n2,0,0,0,0,0,1\n"
+        read_trajectory(write(tmp_path, text, "b2.csv"))
+
+
+@settings(suppress_health_check=[HealthCheck.function_scoped_fixture], max_examples=60)
+@given(st.lists(st.text(alphabet="0123456789.,-e #naif\t", max_size=40), max_size=6))
+def test_garbage_is_read_or_rejected_with_an_input_error(tmp_path, lines):
+    p = write(tmp_path, "\n".join(lines) + "\n")
+    try:
+        t = read_trajectory(p)
+    except InputError as exc:
+        assert str(exc).startswith(str(p))
+    else:
+        assert len(t) >= 1 and np.isfinite(t.as_array()).all()
