@@ -196,56 +196,50 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
-def _ad_transpose_apply(xi: FloatArray, v: FloatArray) -> FloatArray:
-    """``ad(xi)^T v`` row-wise: ``[v1 x phi, v1 x rho + v2 x phi]``."""
-    rho, phi = xi[:, :3], xi[:, 3:]
-    v1, v2 = v[:, :3], v[:, 3:]
-    return np.concatenate([_cross(v1, phi), _cross(v1, rho) + _cross(v2, phi)], axis=1)
-
-
-def right_jacobian_inv_transpose_apply(
-    xi: ArrayLike, v: ArrayLike, ad_xi: FloatArray | None = None, tolerance: float = 1e-14
-) -> FloatArray:
+def right_jacobian_inv_transpose_apply(xi: ArrayLike, v: ArrayLike) -> FloatArray:
     """``Jr^-1(xi)^T v`` row-wise without forming the matrices, shapes (m, 6).
 
-    Sums the Bernoulli series in ``ad(xi)^T`` (as :func:`right_jacobian_inv`) up to the
-    power whose successor is below ``tolerance`` (relative) for the largest ``|xi|`` of the
-    batch; rows whose rotation angle is 0.3 rad or more use the closed-form matrix.
-
-    Parameters
-    ----------
-    xi, v : array-like, shape (m, 6)
-    ad_xi : ndarray, shape (m, 6, 6), optional
-        ``ad(xi)`` if the caller has it; the products are then matrix-vector products.
-    tolerance : float
+    With ``Jr^-1(xi) = [[K, -K Q K], [0, K]]`` (``K = Jr_SO3(phi)^-1``, ``Q = Q(-rho, -phi)``,
+    see :func:`right_jacobian_inv`): ``[K' v1, K' (v2 - Q' K' v1)]``, fourteen cross products
+    on component arrays. Exact for every angle below 2 pi.
     """
     x = np.asarray(xi, dtype=np.float64)
     u = np.asarray(v, dtype=np.float64)
-    large = np.linalg.norm(x[:, 3:], axis=1) >= _SERIES_ANGLE
-    small = ~large
-    # |ad(xi)| <= |rho| + |phi|: the first omitted term bounds the truncation error
-    norms = np.linalg.norm(x[small, :3], axis=1) + np.linalg.norm(x[small, 3:], axis=1)
-    bound = float(np.max(norms, initial=0.0))
-    coefs = [_B2]
-    for c, k in ((_B4, 4), (_B6, 6), (_B8, 8)):
-        if abs(c) * bound**k < tolerance:
-            break
-        coefs.append(c)
+    _, _, b, c, d, e = _angle_coefficients(x[:, 3:])
+    rho, phi = -x[:, :3].T, -x[:, 3:].T  # Q is evaluated at (-rho, -phi); K' only sees phi^2
 
-    def apply(w: FloatArray) -> FloatArray:
-        if ad_xi is None:
-            return _ad_transpose_apply(x, w)
-        return np.einsum("mji,mj->mi", ad_xi, w)
+    def cross(p: FloatArray, q: FloatArray) -> FloatArray:
+        return np.stack(
+            [p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0]]
+        )
 
-    # Horner in A = ad^T: v + A v / 2 + A^2 (B2 v + A^2 (B4 v + A^2 (...)))
-    acc = coefs[-1] * u
-    for c in reversed(coefs[:-1]):
-        acc = c * u + apply(apply(acc))
-    out = u + 0.5 * apply(u) + apply(apply(acc))
-    if large.any():
-        J = _right_jacobian_inv_closed(x[large])
-        out[large] = np.einsum("mji,mj->mi", J, u[large])
-    return out
+    def k_t(w: FloatArray) -> FloatArray:
+        # K' = I - hat(phi)/2 + c hat(phi)^2; `phi` holds -phi, which flips only the odd term
+        pw = cross(phi, w)
+        return w + 0.5 * pw + c * cross(phi, pw)
+
+    def q_t(w: FloatArray) -> FloatArray:
+        # Q(rho, phi)' w, Q = 1/2 R + b (PR + RP + PRP) + d (PPR + RPP - 3 PRP) + e (PRPP + PPRP)
+        pw = cross(phi, w)
+        ppw = cross(phi, pw)
+        rw = cross(rho, w)
+        rpw = cross(rho, pw)
+        rppw = cross(rho, ppw)
+        prw = cross(phi, rw)
+        prpw = cross(phi, rpw)
+        pprw = cross(phi, prw)
+        pprpw = cross(phi, prpw)
+        prppw = cross(phi, rppw)
+        return (
+            -0.5 * rw
+            + b * (rpw + prw - prpw)
+            + d * (-rppw - pprw + 3.0 * prpw)
+            + e * (pprpw + prppw)
+        )
+
+    out1 = k_t(np.ascontiguousarray(u[:, :3].T))
+    out2 = k_t(np.ascontiguousarray(u[:, 3:].T) - q_t(out1))
+    return np.concatenate([out1.T, out2.T], axis=1)
 
 
 #: Above this rotation angle the axis is taken from the symmetric part (scipy) instead.

@@ -248,9 +248,7 @@ def evaluate_cost(problem: CorrectionProblem, state: State) -> float:
     return _evaluate(_prepare(problem), _vertices(state), state.grasp).cost
 
 
-def _gradient(
-    edges: _Edges, res: _Residuals, A: FloatArray | None = None
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _gradient(edges: _Edges, res: _Residuals) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The exact gradient ``J^T r``: of the vertices (2n, 6) and grasps (k, 6), and per edge.
 
     Every edge's error ``e`` has the derivative ``Jr^-1(e)`` with respect to a right
@@ -266,9 +264,7 @@ def _gradient(
     su, sb, sg = edges.sections
     mb, mg = 2 * n - 1, len(edges.g_frame)
     L = edges.sqrt_info
-    grad = right_jacobian_inv_transpose_apply(
-        res.e, np.einsum("mji,mj->mi", L, res.r), A, tolerance=1e-13
-    )
+    grad = right_jacobian_inv_transpose_apply(res.e, np.einsum("mji,mj->mi", L, res.r))
     gg = grad[sg]
     other_g = -_adjoint_inv_transpose_apply(res.others, np.concatenate([grad[sb], gg, gg]))
     gx = np.zeros((2 * n, 6))
@@ -299,7 +295,7 @@ def _linearize(edges: _Edges, res: _Residuals) -> _Linearization:
     mb, mg = 2 * n - 1, len(edges.g_frame)
     L = edges.sqrt_info
     A = ad(res.e)
-    gx, bg, _ = _gradient(edges, res, A)
+    gx, bg, _ = _gradient(edges, res)
     J = L + 0.5 * (L @ A)
     Jg = J[sg]
     other = -_times_adjoint_inv(np.concatenate([J[sb], Jg, Jg]), res.others)
