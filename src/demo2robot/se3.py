@@ -83,6 +83,22 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     return theta, a, b, c, d, e
 
 
+def _log_coefficient(theta: FloatArray) -> FloatArray:
+    """``1/t^2 - (1 + cos t) / (2 t sin t)``, the coefficient of ``hat^2`` in ``V^-1``."""
+    small = theta < _SMALL_ANGLE
+    t = np.where(small, 1.0, theta)
+    c = 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
+    z2 = theta * theta
+    return np.where(small, 1.0 / 12.0 + z2 / 720.0, c)
+
+
+def _cross_rows(p: FloatArray, q: FloatArray) -> FloatArray:
+    """Cross products of vectors stored as component rows, (3, m) each (contiguous, fast)."""
+    return np.stack(
+        [p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0]]
+    )
+
+
 def so3_right_jacobian(phi: ArrayLike) -> FloatArray:
     """Right Jacobian of SO(3), shape ``(..., 3, 3)`` for ``phi`` of shape ``(..., 3)``."""
     phi = np.asarray(phi, dtype=np.float64)
@@ -208,10 +224,7 @@ def right_jacobian_inv_transpose_apply(xi: ArrayLike, v: ArrayLike) -> FloatArra
     _, _, b, c, d, e = _angle_coefficients(x[:, 3:])
     rho, phi = -x[:, :3].T, -x[:, 3:].T  # Q is evaluated at (-rho, -phi); K' only sees phi^2
 
-    def cross(p: FloatArray, q: FloatArray) -> FloatArray:
-        return np.stack(
-            [p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0]]
-        )
+    cross = _cross_rows
 
     def k_t(w: FloatArray) -> FloatArray:
         # K' = I - hat(phi)/2 + c hat(phi)^2; `phi` holds -phi, which flips only the odd term
@@ -353,19 +366,27 @@ class SE3:
     def exp(cls, xi: ArrayLike) -> SE3:
         """Exponential map of tangent vectors, shape (n, 6) or (6,), (rho, phi) order."""
         x = _as_batch(xi, 6, "xi")
-        rho, phi = x[:, :3], x[:, 3:]
-        theta, a, b, *_ = _angle_coefficients(phi)
-        # Rodrigues: R = I + sin(t)/t W + a W^2 with sin(t)/t = 1 - t^2 b
-        # with W^2 = phi phi' - t^2 I
-        sinc = 1.0 - theta * theta * b
-        R = a[:, None, None] * (phi[:, :, None] * phi[:, None, :]) + sinc[:, None, None] * hat(phi)
-        diag = 1.0 - a * theta * theta
-        R[:, 0, 0] += diag
-        R[:, 1, 1] += diag
-        R[:, 2, 2] += diag
+        theta, a, b, *_ = _angle_coefficients(x[:, 3:])
+        rho, phi = np.ascontiguousarray(x[:, :3].T), np.ascontiguousarray(x[:, 3:].T)
+        # Rodrigues: R = cos(t) I + sin(t)/t hat(phi) + a phi phi', sin(t)/t = 1 - t^2 b,
+        # written out per element on component arrays
+        s = 1.0 - theta * theta * b
+        co = 1.0 - a * theta * theta
+        px, py, pz = phi
+        R = np.empty((len(x), 3, 3))
+        R[:, 0, 0] = co + a * px * px
+        R[:, 1, 1] = co + a * py * py
+        R[:, 2, 2] = co + a * pz * pz
+        axy, axz, ayz = a * px * py, a * px * pz, a * py * pz
+        R[:, 0, 1] = axy - s * pz
+        R[:, 1, 0] = axy + s * pz
+        R[:, 0, 2] = axz + s * py
+        R[:, 2, 0] = axz - s * py
+        R[:, 1, 2] = ayz - s * px
+        R[:, 2, 1] = ayz + s * px
         # V rho = rho + a phi x rho + b phi x (phi x rho)
-        pr = _cross(phi, rho)
-        t = rho + a[:, None] * pr + b[:, None] * _cross(phi, pr)
+        pr = _cross_rows(phi, rho)
+        t = (rho + a * pr + b * _cross_rows(phi, pr)).T
         return cls(R, t)
 
     # -- views -----------------------------------------------------------------------------------
@@ -418,11 +439,12 @@ class SE3:
     def log(self) -> FloatArray:
         """Logarithm map, shape (n, 6), (rho, phi) order; the rotation angle lies in [0, pi]."""
         phi = so3_log(self.rotation)
-        t = self.translation
-        _, _, _, c, *_ = _angle_coefficients(phi)
-        # V^-1 t = t - 1/2 phi x t + c phi x (phi x t)
-        pt = _cross(phi, t)
-        rho = t - 0.5 * pt + c[:, None] * _cross(phi, pt)
+        theta = np.linalg.norm(phi, axis=1)
+        c = _log_coefficient(theta)
+        # V^-1 t = t - 1/2 phi x t + c phi x (phi x t), on component arrays
+        p, t = np.ascontiguousarray(phi.T), np.ascontiguousarray(self.translation.T)
+        pt = _cross_rows(p, t)
+        rho = (t - 0.5 * pt + c * _cross_rows(p, pt)).T
         return np.concatenate([rho, phi], axis=1)
 
     def adjoint(self) -> FloatArray:

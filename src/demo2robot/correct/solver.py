@@ -135,6 +135,9 @@ class _Edges:
     g_segment: NDArray[np.intp]
     g_first: tuple[int, ...]  # first frame of each grasp's edges
     sqrt_info: FloatArray  # (mu + 2n - 1 + mg, 6, 6)
+    #: the diagonals of ``sqrt_info`` (m, 6) when all of them are diagonal, else None: then
+    #: whitening is a product of arrays rather than of matrices
+    sqrt_diag: FloatArray | None
 
     @property
     def sections(self) -> tuple[slice, slice, slice]:
@@ -148,6 +151,12 @@ def _prepare(problem: CorrectionProblem) -> _Edges:
     hs, os_ = problem.hand_smooth, problem.object_smooth
     ge = problem.grasp_edges
     first = tuple(int(ge.index[ge.segment == s].min()) for s in range(k))
+    L = np.concatenate(
+        [hp.sqrt_info, op.sqrt_info, hs.sqrt_info, np.zeros((1, 6, 6)), os_.sqrt_info, ge.sqrt_info]
+    )
+    diag = np.einsum("mii->mi", L)
+    off_diagonal = L.copy()
+    off_diagonal[:, np.arange(6), np.arange(6)] = 0.0
     return _Edges(
         n=n,
         k=k,
@@ -157,17 +166,23 @@ def _prepare(problem: CorrectionProblem) -> _Edges:
         g_frame=ge.index.astype(np.intp),
         g_segment=ge.segment.astype(np.intp),
         g_first=first,
-        sqrt_info=np.concatenate(
-            [
-                hp.sqrt_info,
-                op.sqrt_info,
-                hs.sqrt_info,
-                np.zeros((1, 6, 6)),
-                os_.sqrt_info,
-                ge.sqrt_info,
-            ]
-        ),
+        sqrt_info=L,
+        sqrt_diag=None if np.any(off_diagonal) else np.ascontiguousarray(diag),
     )
+
+
+def _whiten(edges: _Edges, e: FloatArray) -> FloatArray:
+    """``L e`` per edge."""
+    if edges.sqrt_diag is not None:
+        return edges.sqrt_diag * e
+    return np.einsum("mij,mj->mi", edges.sqrt_info, e)
+
+
+def _whiten_t(edges: _Edges, r: FloatArray) -> FloatArray:
+    """``L' r`` per edge."""
+    if edges.sqrt_diag is not None:
+        return edges.sqrt_diag * r
+    return np.einsum("mji,mj->mi", edges.sqrt_info, r)
 
 
 @dataclass(eq=False)
@@ -191,7 +206,7 @@ def _evaluate(edges: _Edges, X: SE3, G: SE3) -> _Residuals:
     rel_g = X[n + f].inv() @ X[f]
     Eg = G[edges.g_segment].inv() @ rel_g
     e = SE3.concatenate([Eu, Eb, Eg]).log()
-    r = np.einsum("mij,mj->mi", edges.sqrt_info, e)
+    r = _whiten(edges, e)
     others = SE3.concatenate([rel_b, rel_g, Eg])
     return _Residuals(0.5 * float(np.einsum("mi,mi->", r, r)), e, r, others)
 
@@ -263,8 +278,7 @@ def _gradient(edges: _Edges, res: _Residuals) -> tuple[FloatArray, FloatArray, F
     n, k = edges.n, edges.k
     su, sb, sg = edges.sections
     mb, mg = 2 * n - 1, len(edges.g_frame)
-    L = edges.sqrt_info
-    grad = right_jacobian_inv_transpose_apply(res.e, np.einsum("mji,mj->mi", L, res.r))
+    grad = right_jacobian_inv_transpose_apply(res.e, _whiten_t(edges, res.r))
     gg = grad[sg]
     other_g = -_adjoint_inv_transpose_apply(res.others, np.concatenate([grad[sb], gg, gg]))
     gx = np.zeros((2 * n, 6))
@@ -293,10 +307,14 @@ def _linearize(edges: _Edges, res: _Residuals) -> _Linearization:
     n, k = edges.n, edges.k
     su, sb, sg = edges.sections
     mb, mg = 2 * n - 1, len(edges.g_frame)
-    L = edges.sqrt_info
     A = ad(res.e)
     gx, bg, _ = _gradient(edges, res)
-    J = L + 0.5 * (L @ A)
+    if edges.sqrt_diag is not None:  # L (I + A/2) with L diagonal; A's diagonal is zero
+        d = edges.sqrt_diag
+        J = A * (0.5 * d)[:, :, None]
+        J[:, np.arange(6), np.arange(6)] = d
+    else:
+        J = edges.sqrt_info + 0.5 * (edges.sqrt_info @ A)
     Jg = J[sg]
     other = -_times_adjoint_inv(np.concatenate([J[sb], Jg, Jg]), res.others)
     Ji, JO, JG = other[:mb], other[mb : mb + mg], other[mb + mg :]
