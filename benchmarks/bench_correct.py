@@ -212,11 +212,17 @@ def _observe(
     return Trajectory.from_poses(t, SE3(rot_all, pos_all), observed)
 
 
-def make_problem(n: int, seed: int, options: CorrectOptions | None = None) -> Benchmark:
-    """The correction graph of a simulated ``n``-frame demonstration (see module docstring)."""
+def make_problem(
+    n: int, seed: int, options: CorrectOptions | None = None, segments: int | None = None
+) -> Benchmark:
+    """The correction graph of a simulated ``n``-frame demonstration (see module docstring).
+
+    ``segments`` fixes the number of reach/manipulate/retreat cycles; by default there is one
+    per ``FRAMES_PER_CYCLE`` frames.
+    """
     opt = options or CorrectOptions()
     rng = np.random.default_rng([seed, n])
-    k = max(1, round(n / FRAMES_PER_CYCLE))
+    k = segments if segments is not None else max(1, round(n / FRAMES_PER_CYCLE))
     true_hand, true_obj, labels, manipulations = _ground_truth(n, k, rng)
     t = np.arange(n) / FPS
 
@@ -486,10 +492,12 @@ def warm_up() -> None:
     graph.linearize(values).optimize()
 
 
-def measure(n: int, seed: int, repeat: int, skip_lm_above: int) -> SizeResult:
+def measure(
+    n: int, seed: int, repeat: int, skip_lm_above: int, segments: int | None = None
+) -> SizeResult:
     print(f"\n== n = {n} frames (seed {seed}, best of {repeat}) ==", flush=True)
     t0 = time.perf_counter()
-    bench = make_problem(n, seed)
+    bench = make_problem(n, seed, segments=segments)
     build = time.perf_counter() - t0
     problem = bench.problem
     t0 = time.perf_counter()
@@ -626,7 +634,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--repeat",
         type=int,
         default=None,
-        help="timed runs per solver, best kept (default: 3 up to 2000 frames, else 1)",
+        help="timed runs per solver, best kept (default: 5 up to 2000 frames, else 3)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -635,6 +643,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=2000,
         metavar="N",
         help="skip GTSAM's LevenbergMarquardtOptimizer above N frames (slow: ~minutes at 10k)",
+    )
+    parser.add_argument(
+        "--segments",
+        type=int,
+        default=None,
+        metavar="K",
+        help=f"manipulation segments per problem (default: one per {FRAMES_PER_CYCLE} frames)",
     )
     parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
@@ -646,8 +661,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     warm_up()
     results = []
     for n in args.sizes:
-        repeat = args.repeat if args.repeat is not None else (3 if n <= 2000 else 1)
-        results.append(measure(n, args.seed, max(repeat, 1), args.skip_gtsam_lm_above))
+        repeat = args.repeat if args.repeat is not None else (5 if n <= 2000 else 3)
+        results.append(
+            measure(n, args.seed, max(repeat, 1), args.skip_gtsam_lm_above, args.segments)
+        )
     ok = report(results)
     return 1 if args.check and not ok else 0
 
