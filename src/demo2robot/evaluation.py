@@ -13,7 +13,7 @@ from demo2robot.errors import InputError
 from demo2robot.io import read_trajectory
 from demo2robot.pipeline import CorrectedDemonstration
 from demo2robot.se3 import SE3, interpolate
-from demo2robot.segment import LABELS, MANIPULATION, Segmentation
+from demo2robot.segment import LABELS, MANIPULATION, Segmentation, runs
 from demo2robot.trajectory import Trajectory
 
 
@@ -74,9 +74,7 @@ def rmse(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
 def occluded_frames(observed: NDArray[np.bool_], t: NDArray[np.float64], min_gap: float):
     """Mask of the frames inside runs of unobserved frames lasting at least ``min_gap`` s."""
     mask = np.zeros(len(t), dtype=bool)
-    m = np.concatenate([[False], ~observed, [False]]).astype(np.int8)
-    d = np.diff(m)
-    for a, b in zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True):
+    for a, b in runs(~observed):
         lo, hi = t[max(a - 1, 0)], t[min(b, len(t) - 1)]
         if hi - lo >= min_gap:
             mask[a:b] = True

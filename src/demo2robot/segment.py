@@ -103,7 +103,7 @@ class Segmentation:
     @property
     def manipulation_slices(self) -> list[slice]:
         """Index ranges of the manipulation segments, in time order."""
-        return [slice(a, b) for a, b in _runs(self.labels == MANIPULATION)]
+        return [slice(a, b) for a, b in runs(self.labels == MANIPULATION)]
 
     def intervals(self) -> list[tuple[str, int, int]]:
         """All segments as ``(label, first_index, stop_index)`` in time order."""
@@ -115,7 +115,7 @@ class Segmentation:
         return out
 
 
-def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+def runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     """``(start, stop)`` of each run of True in a boolean array."""
     m = np.concatenate([[False], mask, [False]]).astype(np.int8)
     d = np.diff(m)
@@ -125,7 +125,7 @@ def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
 def _hysteresis(score: NDArray[np.float64], high: float, low: float, gate: NDArray[np.bool_]):
     """Runs where ``score > low`` (and gate) that contain at least one ``score > high``."""
     keep = np.zeros(score.shape, dtype=bool)
-    for a, b in _runs((score > low) & gate):
+    for a, b in runs((score > low) & gate):
         if (score[a:b] > high).any():
             keep[a:b] = True
     return keep
@@ -235,7 +235,7 @@ def segment(
         np.linalg.norm(vo, axis=1) > opt.min_speed
     )
     raw = _hysteresis(score, opt.delta_p, opt.hysteresis * opt.delta_p, moving)
-    runs = _runs(raw)
+    runs = runs(raw)
     # bridge short pauses, then drop short manipulations
     merged: list[tuple[int, int]] = []
     for a, b in runs:
