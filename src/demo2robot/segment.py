@@ -148,7 +148,7 @@ def _min_jerk_residual(
 def _refine(
     t: NDArray[np.float64],
     speed: NDArray[np.float64],
-    runs: list[tuple[int, int]],
+    found: list[tuple[int, int]],
     opt: SegmentOptions,
 ) -> list[tuple[int, int]]:
     """Move each run's ends to those of a minimum-jerk speed profile fitted to the object.
@@ -161,9 +161,9 @@ def _refine(
     end further than ``refine_search``; otherwise the thresholded ends stay.
     """
     out: list[tuple[int, int]] = []
-    for k, (a, b) in enumerate(runs):
+    for k, (a, b) in enumerate(found):
         lo = out[-1][1] if out else 0
-        hi = runs[k + 1][0] if k + 1 < len(runs) else len(t)
+        hi = found[k + 1][0] if k + 1 < len(found) else len(t)
         ta, tb = t[a], t[b - 1]
         sel = np.flatnonzero(
             (t >= ta - opt.refine_search - 0.5) & (t <= tb + opt.refine_search + 0.5)
@@ -235,16 +235,16 @@ def segment(
         np.linalg.norm(vo, axis=1) > opt.min_speed
     )
     raw = _hysteresis(score, opt.delta_p, opt.hysteresis * opt.delta_p, moving)
-    runs = runs(raw)
+    found = runs(raw)
     # bridge short pauses, then drop short manipulations
     merged: list[tuple[int, int]] = []
-    for a, b in runs:
+    for a, b in found:
         if merged and t[a] - t[merged[-1][1] - 1] < opt.min_pause:
             merged[-1] = (merged[-1][0], b)
         else:
             merged.append((a, b))
-    runs = [(a, b) for a, b in merged if t[b - 1] - t[a] >= opt.min_manipulation]
-    if not runs:
+    found = [(a, b) for a, b in merged if t[b - 1] - t[a] >= opt.min_manipulation]
+    if not found:
         raise InputError(
             "no manipulation found: hand and object never move together "
             f"(max v_hand.v_object = {float(score.max(initial=0.0)):.2g} m²/s², "
@@ -252,12 +252,12 @@ def segment(
             hand.name or None,
         )
     if opt.refine_ends:
-        runs = _refine(t, np.linalg.norm(vo, axis=1), runs, opt)
+        found = _refine(t, np.linalg.norm(vo, axis=1), found, opt)
     labels = np.full(len(t), REACH, dtype="<U12")
-    for k, (a, b) in enumerate(runs):
+    for k, (a, b) in enumerate(found):
         labels[a:b] = MANIPULATION
-        nxt = runs[k + 1][0] if k + 1 < len(runs) else len(t)
-        if k + 1 < len(runs):
+        nxt = found[k + 1][0] if k + 1 < len(found) else len(t)
+        if k + 1 < len(found):
             mid = b + (nxt - b) // 2
             labels[b:mid] = RETREAT
         else:
