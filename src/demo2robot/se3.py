@@ -92,8 +92,12 @@ def _log_coefficient(theta: FloatArray) -> FloatArray:
     return np.where(small, 1.0 / 12.0 + z2 / 720.0, c)
 
 
-def _cross_rows(p: FloatArray, q: FloatArray) -> FloatArray:
-    """Cross products of vectors stored as component rows, (3, m) each (contiguous, fast)."""
+def cross3(p: FloatArray, q: FloatArray) -> FloatArray:
+    """Cross products of vectors stored as component rows, (3, m) each.
+
+    Contiguous component rows make this several times faster than ``np.cross`` on (m, 3)
+    arrays.
+    """
     return np.stack(
         [p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0]]
     )
@@ -203,15 +207,6 @@ def right_jacobian_inv(xi: ArrayLike) -> FloatArray:
     return out
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise cross products of (n, 3) arrays (faster than ``np.cross`` for small rows)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
 def right_jacobian_inv_transpose_apply(xi: ArrayLike, v: ArrayLike) -> FloatArray:
     """``Jr^-1(xi)^T v`` row-wise without forming the matrices, shapes (m, 6).
 
@@ -224,25 +219,23 @@ def right_jacobian_inv_transpose_apply(xi: ArrayLike, v: ArrayLike) -> FloatArra
     _, _, b, c, d, e = _angle_coefficients(x[:, 3:])
     rho, phi = -x[:, :3].T, -x[:, 3:].T  # Q is evaluated at (-rho, -phi); K' only sees phi^2
 
-    cross = _cross_rows
-
     def k_t(w: FloatArray) -> FloatArray:
         # K' = I - hat(phi)/2 + c hat(phi)^2; `phi` holds -phi, which flips only the odd term
-        pw = cross(phi, w)
-        return w + 0.5 * pw + c * cross(phi, pw)
+        pw = cross3(phi, w)
+        return w + 0.5 * pw + c * cross3(phi, pw)
 
     def q_t(w: FloatArray) -> FloatArray:
         # Q(rho, phi)' w, Q = 1/2 R + b (PR + RP + PRP) + d (PPR + RPP - 3 PRP) + e (PRPP + PPRP)
-        pw = cross(phi, w)
-        ppw = cross(phi, pw)
-        rw = cross(rho, w)
-        rpw = cross(rho, pw)
-        rppw = cross(rho, ppw)
-        prw = cross(phi, rw)
-        prpw = cross(phi, rpw)
-        pprw = cross(phi, prw)
-        pprpw = cross(phi, prpw)
-        prppw = cross(phi, rppw)
+        pw = cross3(phi, w)
+        ppw = cross3(phi, pw)
+        rw = cross3(rho, w)
+        rpw = cross3(rho, pw)
+        rppw = cross3(rho, ppw)
+        prw = cross3(phi, rw)
+        prpw = cross3(phi, rpw)
+        pprw = cross3(phi, prw)
+        pprpw = cross3(phi, prpw)
+        prppw = cross3(phi, rppw)
         return (
             -0.5 * rw
             + b * (rpw + prw - prpw)
@@ -385,8 +378,8 @@ class SE3:
         R[:, 1, 2] = ayz - s * px
         R[:, 2, 1] = ayz + s * px
         # V rho = rho + a phi x rho + b phi x (phi x rho)
-        pr = _cross_rows(phi, rho)
-        t = (rho + a * pr + b * _cross_rows(phi, pr)).T
+        pr = cross3(phi, rho)
+        t = (rho + a * pr + b * cross3(phi, pr)).T
         return cls(R, t)
 
     # -- views -----------------------------------------------------------------------------------
@@ -443,8 +436,8 @@ class SE3:
         c = _log_coefficient(theta)
         # V^-1 t = t - 1/2 phi x t + c phi x (phi x t), on component arrays
         p, t = np.ascontiguousarray(phi.T), np.ascontiguousarray(self.translation.T)
-        pt = _cross_rows(p, t)
-        rho = (t - 0.5 * pt + c * _cross_rows(p, pt)).T
+        pt = cross3(p, t)
+        rho = (t - 0.5 * pt + c * cross3(p, pt)).T
         return np.concatenate([rho, phi], axis=1)
 
     def adjoint(self) -> FloatArray:

@@ -8,9 +8,14 @@ banded with 17 sub-diagonals. The few grasp unknowns are eliminated by a Schur c
     [A  B] [x]   [a]
     [B' C] [g] = [c],   S = C - B' A^-1 B,  g = S^-1 (c - B' A^-1 a),  x = A^-1 (a - B g)
 
-with ``A`` factored once per iteration by LAPACK's banded Cholesky (``scipy.linalg``).
+with ``A`` factored by LAPACK's banded Cholesky (``scipy.linalg.lapack.dpbtrf``). Grasp ``s``
+couples only to its segment's frames, so its columns of ``L^-1 B`` are zero above the segment
+and decay below it: they are followed only as far as they are non-zero.
+
 Levenberg–Marquardt damping (Marquardt's scaling of the diagonal) is added to the whole system
-before the elimination.
+before the elimination. The gradient is exact; the normal matrix uses the first-order inverse
+Jacobian, and after ``SolverOptions.fresh_steps`` accepted steps its factor is reused while the
+steps keep their promise. Neither changes the optimum, only the way to it.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf, dtbtrs
 
 from demo2robot.correct.problem import CorrectionProblem
-from demo2robot.se3 import SE3, _cross, ad, hat, right_jacobian_inv_transpose_apply
+from demo2robot.se3 import SE3, ad, cross3, hat, right_jacobian_inv_transpose_apply
 
 log = logging.getLogger(__name__)
 
@@ -251,7 +256,8 @@ def _adjoint_inv_transpose_apply(T: SE3, u: FloatArray) -> FloatArray:
     """``Ad(T^-1)^T u`` for each row: ``[R u1, R u2 + t x (R u1)]``."""
     Ru1 = np.einsum("mij,mj->mi", T.rotation, u[:, :3])
     Ru2 = np.einsum("mij,mj->mi", T.rotation, u[:, 3:])
-    return np.concatenate([Ru1, Ru2 + _cross(T.translation, Ru1)], axis=1)
+    t_x_Ru1 = cross3(np.ascontiguousarray(T.translation.T), np.ascontiguousarray(Ru1.T)).T
+    return np.concatenate([Ru1, Ru2 + t_x_Ru1], axis=1)
 
 
 def _vertices(state: State) -> SE3:
@@ -544,11 +550,14 @@ def solve(
     iterations = accepted = 0
     converged = res.cost <= opt.absolute_tolerance
     factor: _Factor | None = None
+    lin: _Linearization | None = None
+    lin_of: _Residuals | None = None  # the state `lin` belongs to
     fresh = True  # refactor the normal matrix at the current state
     while not converged and iterations < opt.max_iterations:
         iterations += 1
         if fresh or factor is None:
-            lin = _linearize(edges, res)
+            if lin is None or lin_of is not res:  # after a rejected step only lambda changes
+                lin, lin_of = _linearize(edges, res), res
             bx, bg = lin.bx, lin.bg
             try:
                 factor = _factorize(edges, lin, lam, opt.min_diagonal)
