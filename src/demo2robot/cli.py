@@ -76,19 +76,14 @@ ObjectSigma = Annotated[
 ]
 
 
-def _options(delta_p: float, hand_sigma: tuple[float, float], object_sigma: tuple[float, float]):
-    values = {
-        "--delta-p": delta_p,
-        "--hand-sigma": hand_sigma[0],
-        "--object-sigma": object_sigma[0],
-    }
-    for name, v in {
-        **values,
-        "--hand-sigma deg": hand_sigma[1],
-        "--object-sigma deg": object_sigma[1],
-    }.items():
-        if not np.isfinite(v) or v <= 0:
-            raise InputError(f"{name.split()[0]} must be positive, got {v}")
+def _options(
+    delta_p: float, hand_sigma: tuple[float, float], object_sigma: tuple[float, float]
+) -> PipelineOptions:
+    checks = [("--delta-p", delta_p), *(("--hand-sigma", v) for v in hand_sigma)]
+    checks += [("--object-sigma", v) for v in object_sigma]
+    for name, value in checks:
+        if not np.isfinite(value) or value <= 0:
+            raise InputError(f"{name} must be positive, got {value}")
     return PipelineOptions(
         segment=SegmentOptions(delta_p=delta_p),
         correct=CorrectOptions(

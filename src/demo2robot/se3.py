@@ -70,14 +70,13 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     s, co = np.sin(t), np.cos(t)
     a = (1.0 - co) / t2
     b = (t - s) / (t2 * t)
-    c = 1.0 / t2 - (1.0 + co) / (2.0 * t * s)
+    c = _log_coefficient(theta)
     d = (t2 + 2.0 * co - 2.0) / (2.0 * t2 * t2)
     e = (2.0 * t - 3.0 * s + t * co) / (2.0 * t2 * t2 * t)
     if np.any(small):
         z2 = theta * theta
         a = np.where(small, 0.5 - z2 / 24.0, a)
         b = np.where(small, 1.0 / 6.0 - z2 / 120.0, b)
-        c = np.where(small, 1.0 / 12.0 + z2 / 720.0, c)
         d = np.where(small, 1.0 / 24.0 - z2 / 720.0, d)
         e = np.where(small, 1.0 / 120.0 - z2 / 2520.0, e)
     return theta, a, b, c, d, e
