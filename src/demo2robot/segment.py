@@ -246,9 +246,9 @@ def segment(
     found = [(a, b) for a, b in merged if t[b - 1] - t[a] >= opt.min_manipulation]
     if not found:
         raise InputError(
-            "no manipulation found: hand and object never move together "
-            f"(max v_hand.v_object = {float(score.max(initial=0.0)):.2g} m²/s², "
-            f"delta_p = {opt.delta_p:g})",
+            "no manipulation found: hand and object never move together for "
+            f"{opt.min_manipulation:g} s or more (max v_hand.v_object = "
+            f"{float(score.max(initial=0.0)):.2g} m²/s², delta_p = {opt.delta_p:g})",
             hand.name or None,
         )
     if opt.refine_ends:
