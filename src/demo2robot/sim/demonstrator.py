@@ -35,20 +35,6 @@ from demo2robot.io.tum import write_tum
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.trajectory import Trajectory
 
-__all__ = [
-    "TASKS",
-    "TRUTH_RATE_HZ",
-    "BoxGeometry",
-    "Demonstration",
-    "DoorGeometry",
-    "DrawerGeometry",
-    "Gap",
-    "Geometry",
-    "TrackerOptions",
-    "simulate",
-    "write_demonstration",
-]
-
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
