@@ -111,3 +111,12 @@ def test_garbage_is_read_or_rejected_with_an_input_error(tmp_path, lines):
         assert str(exc).startswith(str(p))
     else:
         assert len(t) >= 1 and np.isfinite(t.as_array()).all()
+
+
+def test_csv_from_a_spreadsheet_with_bom_and_crlf(tmp_path):
+    p = tmp_path / "excel.csv"
+    p.write_bytes(
+        b"\xef\xbb\xbftimestamp,tx,ty,tz,qx,qy,qz,qw\r\n1,0,0,0,0,0,0,1\r\n2,1,0,0,0,0,0,1\r\n"
+    )
+    t = read_trajectory(p)
+    np.testing.assert_array_equal(t.timestamps, [1.0, 2.0])

@@ -115,7 +115,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a BOM from spreadsheet exports is dropped
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise InputError(f"cannot read file: {reason}", path) from None
