@@ -11,7 +11,7 @@ from demo2robot.pipeline import correct_trajectories
 from demo2robot.segment import MANIPULATION
 from demo2robot.sim import simulate
 
-SEEDS = range(5)
+SEEDS = range(12)
 
 
 def run(task, seed, **kwargs):

@@ -59,6 +59,8 @@ class SegmentOptions:
         How far (s) from a thresholded end the refined end may lie.
     refine_min_r2 : float
         The fitted minimum-jerk profile must explain this fraction of the speed's variance.
+    refine_max_unseen : float
+        Frames further than this (s) from an object observation are left out of the fit.
     """
 
     delta_p: float = 0.002
@@ -71,6 +73,7 @@ class SegmentOptions:
     refine_ends: bool = True
     refine_search: float = 0.8
     refine_min_r2: float = 0.7
+    refine_max_unseen: float = 0.1
 
     def __post_init__(self) -> None:
         if self.delta_p <= 0 or self.min_speed < 0 or not 0 < self.hysteresis <= 1:
@@ -140,14 +143,33 @@ def _min_jerk_speed(
 
 
 def _min_jerk_residual(
-    x: NDArray[np.float64], t: NDArray[np.float64], speed: NDArray[np.float64]
+    x: NDArray[np.float64],
+    t: NDArray[np.float64],
+    speed: NDArray[np.float64],
+    weight: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    return _min_jerk_speed(t, x[0], x[1], x[2]) - speed
+    return weight * (_min_jerk_speed(t, x[0], x[1], x[2]) - speed)
+
+
+def _hand_rest(
+    t: NDArray[np.float64],
+    hand_speed: NDArray[np.float64],
+    around: float,
+    lo: int,
+    hi: int,
+    window: float,
+) -> float:
+    """Time of the hand's slowest frame within ``window`` s of ``around`` (frames lo..hi-1)."""
+    sel = np.flatnonzero(np.abs(t - around) <= window)
+    sel = sel[(sel >= lo) & (sel < hi)]
+    return around if not len(sel) else float(t[sel[np.argmin(hand_speed[sel])]])
 
 
 def _refine(
     t: NDArray[np.float64],
     speed: NDArray[np.float64],
+    seen: NDArray[np.bool_],
+    hand_speed: NDArray[np.float64],
     found: list[tuple[int, int]],
     opt: SegmentOptions,
 ) -> list[tuple[int, int]]:
@@ -156,9 +178,13 @@ def _refine(
     A minimum-jerk motion starts and stops so slowly (speed ~ t^2) that the threshold on
     ``v_hand . v_object`` is crossed late and left early. Fitting the whole profile
     ``L/T 30 tau^2 (1 - tau)^2`` (amplitude, start, duration) to the smoothed object speed
-    around the run uses every frame of the motion, not just the faint ends. The fit is kept
+    around the run uses every frame of the motion, not just the faint ends; frames where the
+    object is occluded (``seen`` False: its speed there is that of an interpolation) are left
+    out, so that an end hidden by an occlusion follows from the rest of the profile. The fit is kept
     only if it explains most of the speed's variance (R^2 >= ``refine_min_r2``) and moves no
-    end further than ``refine_search``; otherwise the thresholded ends stay.
+    end further than ``refine_search``; otherwise the thresholded ends stay. An end that falls
+    into an occlusion of the object is moved to where the hand is slowest within 0.4 s: people
+    hold still while they grasp and let go.
     """
     out: list[tuple[int, int]] = []
     for k, (a, b) in enumerate(found):
@@ -169,22 +195,23 @@ def _refine(
             (t >= ta - opt.refine_search - 0.5) & (t <= tb + opt.refine_search + 0.5)
         )
         sel = sel[(sel >= lo) & (sel < hi)]
-        if len(sel) < 10:
+        if np.count_nonzero(seen[sel]) < 10:
             out.append((a, b))
             continue
         # times relative to the run's start: absolute (UNIX) stamps would swamp the finite
         # differences of the fit
-        tt, vv = t[sel] - ta, speed[sel]
+        tt, vv, w = t[sel] - ta, speed[sel], seen[sel].astype(np.float64)
         x0 = np.array([vv.max(), -0.1, tb - ta + 0.2])
         fit = least_squares(
             _min_jerk_residual,
             x0,
-            args=(tt, vv),
+            args=(tt, vv, w),
             bounds=([0.0, -np.inf, 1e-3], [np.inf, np.inf, np.inf]),
             x_scale=[max(x0[0], 1e-3), 0.1, 0.1],
         )
         t0, dur = ta + fit.x[1], fit.x[2]
-        r2 = 1.0 - float(np.sum(fit.fun**2)) / max(float(np.sum((vv - vv.mean()) ** 2)), 1e-300)
+        vs = vv[w > 0]
+        r2 = 1.0 - float(np.sum(fit.fun**2)) / max(float(np.sum((vs - vs.mean()) ** 2)), 1e-300)
         t1 = t0 + dur
         if (
             not fit.success
@@ -196,6 +223,12 @@ def _refine(
             log.debug("segmentation: end refinement rejected (R^2 %.2f)", r2)
             out.append((a, b))
             continue
+        # an end hidden by an occlusion of the object: people hold still when they grasp and
+        # release, so the end is where the (visible) hand is slowest nearby
+        for which, te in ((0, t0), (1, t1)):
+            if not seen[min(int(np.searchsorted(t, te)), len(t) - 1)]:
+                te = _hand_rest(t, hand_speed, te, lo, hi, 0.4)
+                t0, t1 = (te, t1) if which == 0 else (t0, te)
         a2 = int(np.searchsorted(t, t0, side="left"))
         b2 = int(np.searchsorted(t, t1, side="right"))
         out.append((max(a2, lo), min(b2, hi)))
@@ -252,7 +285,9 @@ def segment(
             hand.name or None,
         )
     if opt.refine_ends:
-        found = _refine(t, np.linalg.norm(vo, axis=1), found, opt)
+        seen = obj.time_to_observation() <= opt.refine_max_unseen
+        speeds = np.linalg.norm(vo, axis=1), np.linalg.norm(vh, axis=1)
+        found = _refine(t, speeds[0], seen, speeds[1], found, opt)
     labels = np.full(len(t), REACH, dtype="<U12")
     for k, (a, b) in enumerate(found):
         labels[a:b] = MANIPULATION

@@ -141,6 +141,17 @@ class Trajectory:
         """``timestamps[-1] - timestamps[0]`` in seconds (0 for fewer than two poses)."""
         return float(self.timestamps[-1] - self.timestamps[0]) if len(self) > 1 else 0.0
 
+    def time_to_observation(self) -> FloatArray:
+        """Seconds from each stamp to the nearest observed stamp, shape (n,); inf if none."""
+        t = self.timestamps
+        obs = t[self.observed]
+        if not len(obs):
+            return np.full(len(t), np.inf)
+        i = np.clip(np.searchsorted(obs, t), 1, max(len(obs) - 1, 1))
+        before = obs[np.maximum(i - 1, 0)]
+        after = obs[np.minimum(i, len(obs) - 1)]
+        return np.asarray(np.minimum(np.abs(t - before), np.abs(after - t)))
+
     def as_array(self) -> FloatArray:
         """Array of shape (n, 8): ``timestamp x y z qx qy qz qw``."""
         return np.column_stack([self.timestamps, self.positions, self.quat_xyzw])

@@ -133,22 +133,10 @@ def _chain(traj: Trajectory, opt: CorrectOptions) -> ChainEdges:
     )
     # inside an occlusion the relative motion is interpolated, not measured: the information
     # falls with the time to the nearest observation, 1 / (1 + (dt / smooth_gap_time)^2)
-    dt = _time_to_observation(traj)
+    dt = traj.time_to_observation()
     dt_edge = np.maximum(dt[:-1], dt[1:])
     info *= (1.0 / np.sqrt(1.0 + (dt_edge / opt.smooth_gap_time) ** 2))[:, None, None]
     return ChainEdges(relative, info)
-
-
-def _time_to_observation(traj: Trajectory) -> np.ndarray:
-    """Seconds from each stamp to the nearest observed stamp of the trajectory, shape (n,)."""
-    t = traj.timestamps
-    obs = t[traj.observed]
-    if not len(obs):
-        return np.full(len(t), np.inf)
-    i = np.clip(np.searchsorted(obs, t), 1, max(len(obs) - 1, 1))
-    before = obs[np.maximum(i - 1, 0)]
-    after = obs[np.minimum(i, len(obs) - 1)]
-    return np.minimum(np.abs(t - before), np.abs(after - t))
 
 
 def build_problem(
