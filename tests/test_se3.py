@@ -6,7 +6,14 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from demo2robot.se3 import SE3, hat, interpolate, right_jacobian_inv, so3_right_jacobian
+from demo2robot.se3 import (
+    SE3,
+    hat,
+    interpolate,
+    right_jacobian,
+    right_jacobian_inv,
+    so3_right_jacobian,
+)
 
 finite = st.floats(-3.0, 3.0, allow_nan=False, allow_infinity=False)
 
@@ -159,3 +166,20 @@ def test_inverse_jacobian_transpose_apply(xi, v):
     np.testing.assert_allclose(
         right_jacobian_inv_transpose_apply(xi, v), expected, atol=1e-10 * scale
     )
+
+
+@settings(max_examples=50)
+@given(tangents(max_angle=2.5))
+def test_right_jacobian_and_its_inverse(xi):
+    J = right_jacobian(xi)
+    np.testing.assert_allclose(
+        J @ right_jacobian_inv(xi), np.broadcast_to(np.eye(6), J.shape), atol=1e-8
+    )
+    # Exp(xi + d) ~= Exp(xi) Exp(Jr d)
+    eps = 1e-6
+    for k in range(6):
+        d = np.zeros((len(xi), 6))
+        d[:, k] = eps
+        lhs = SE3.exp(xi + d)
+        rhs = SE3.exp(xi) @ SE3.exp(np.einsum("nij,nj->ni", J, d))
+        assert_same(lhs, rhs, tol=1e-10)

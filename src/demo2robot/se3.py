@@ -152,6 +152,21 @@ _SERIES_ANGLE = 0.3
 _B2, _B4, _B6, _B8 = 1.0 / 12.0, -1.0 / 720.0, 1.0 / 30240.0, -1.0 / 1209600.0
 
 
+def right_jacobian(xi: ArrayLike) -> FloatArray:
+    """Right Jacobian of SE(3) in (rho, phi) order, shape (..., 6, 6).
+
+    ``Exp(xi + d) = Exp(xi) Exp(right_jacobian(xi) @ d + O(|d|^2))``; it is
+    ``[[Jr3, Q(-rho, -phi)], [0, Jr3]]`` with ``Jr3`` the right Jacobian of SO(3).
+    """
+    x = np.asarray(xi, dtype=np.float64)
+    J3 = so3_right_jacobian(x[..., 3:])
+    out = np.zeros((*x.shape[:-1], 6, 6))
+    out[..., :3, :3] = J3
+    out[..., 3:, 3:] = J3
+    out[..., :3, 3:] = _q_matrix(-x[..., :3], -x[..., 3:])
+    return out
+
+
 def _right_jacobian_inv_closed(xi: FloatArray) -> FloatArray:
     # Jr(xi) = Jl(-xi), and Jl(x)^-1 = [[Jl3^-1, -Jl3^-1 Q Jl3^-1], [0, Jl3^-1]] with
     # Jl3 = Jl_SO3(-phi) = Jr_SO3(phi) and Q = Q(-rho, -phi).
