@@ -108,6 +108,56 @@ def plot_relative_position(
     return ax
 
 
+def plot_paths(
+    ax: Axes,
+    hand: Trajectory,
+    obj: Trajectory,
+    hand_corrected: Trajectory,
+    obj_corrected: Trajectory,
+    truth_hand: Trajectory | None = None,
+    axes: tuple[int, int] = (0, 1),
+) -> Axes:
+    """The paths seen from above (world x, y by default): observed samples and corrections."""
+    i, j = axes
+    for raw, corrected, color, name in (
+        (hand, hand_corrected, "tab:red", "hand"),
+        (obj, obj_corrected, "tab:blue", "object"),
+    ):
+        obs = raw.observed
+        ax.plot(
+            raw.positions[obs, i],
+            raw.positions[obs, j],
+            ".",
+            ms=2,
+            color=color,
+            alpha=0.4,
+            label=f"{name} observed",
+        )
+        ax.plot(
+            corrected.positions[:, i],
+            corrected.positions[:, j],
+            "-",
+            lw=1.2,
+            color=color,
+            label=f"{name} corrected",
+        )
+    if truth_hand is not None:
+        ax.plot(
+            truth_hand.positions[:, i],
+            truth_hand.positions[:, j],
+            "--",
+            lw=0.8,
+            color="k",
+            label="hand truth",
+        )
+    ax.set_xlabel(f"{_AXES[i]} (m)")
+    ax.set_ylabel(f"{_AXES[j]} (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("paths, top view")
+    ax.legend(fontsize=6, loc="best")
+    return ax
+
+
 def correction_figure(
     hand: Trajectory,
     obj: Trajectory,
@@ -121,8 +171,11 @@ def correction_figure(
     """The figure of one corrected demonstration: hand, object, segmentation, grasp."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 9), layout="constrained")
-    axes = fig.subplots(4, 1, sharex=True, height_ratios=[3, 3, 1.5, 1.5])
+    fig = Figure(figsize=(15, 9), layout="constrained")
+    grid = fig.add_gridspec(4, 2, width_ratios=[2, 1], height_ratios=[3, 3, 1.5, 1.5])
+    axes = [fig.add_subplot(grid[0, 0])]
+    axes += [fig.add_subplot(grid[r, 0], sharex=axes[0]) for r in (1, 2, 3)]
+    plot_paths(fig.add_subplot(grid[:, 1]), hand, obj, hand_corrected, obj_corrected, truth_hand)
     plot_positions(axes[0], hand, hand_corrected, segmentation, truth_hand, "hand")
     plot_positions(axes[1], obj, obj_corrected, segmentation, truth_object, "object")
     plot_segmentation(axes[2], segmentation, delta_p)
