@@ -16,6 +16,19 @@ if TYPE_CHECKING:
 _AXES = "xyz"
 
 
+def _observed_and_corrected(
+    ax: Axes,
+    observed_xy: tuple[np.ndarray, np.ndarray],
+    corrected_xy: tuple[np.ndarray, np.ndarray],
+    color: str,
+    name: str,
+    alpha: float,
+) -> None:
+    """Observed samples as dots and the corrected curve as a line, in one colour."""
+    ax.plot(*observed_xy, ".", ms=2, color=color, alpha=alpha, label=f"{name} observed")
+    ax.plot(*corrected_xy, "-", lw=1.2, color=color, label=f"{name} corrected")
+
+
 def _shade_manipulation(ax: Axes, seg: Segmentation, t0: float) -> None:
     for k, s in enumerate(seg.manipulation_slices):
         ax.axvspan(
@@ -53,22 +66,13 @@ def plot_positions(
         _shade_manipulation(ax, segmentation, t0)
     obs = raw.observed
     for k, color in enumerate(("tab:red", "tab:blue", "tab:gray")):
-        ax.plot(
-            raw.timestamps[obs] - t0,
-            raw.positions[obs, k],
-            ".",
-            ms=2,
-            color=color,
-            alpha=0.5,
-            label=f"{_AXES[k]} observed",
-        )
-        ax.plot(
-            corrected.timestamps - t0,
-            corrected.positions[:, k],
-            "-",
-            lw=1.2,
-            color=color,
-            label=f"{_AXES[k]} corrected",
+        _observed_and_corrected(
+            ax,
+            (raw.timestamps[obs] - t0, raw.positions[obs, k]),
+            (corrected.timestamps - t0, corrected.positions[:, k]),
+            color,
+            _AXES[k],
+            0.5,
         )
         if truth is not None:
             ax.plot(truth.timestamps - t0, truth.positions[:, k], "--", lw=0.8, color="k")
@@ -124,22 +128,13 @@ def plot_paths(
         (obj, obj_corrected, "tab:blue", "object"),
     ):
         obs = raw.observed
-        ax.plot(
-            raw.positions[obs, i],
-            raw.positions[obs, j],
-            ".",
-            ms=2,
-            color=color,
-            alpha=0.4,
-            label=f"{name} observed",
-        )
-        ax.plot(
-            corrected.positions[:, i],
-            corrected.positions[:, j],
-            "-",
-            lw=1.2,
-            color=color,
-            label=f"{name} corrected",
+        _observed_and_corrected(
+            ax,
+            (raw.positions[obs, i], raw.positions[obs, j]),
+            (corrected.positions[:, i], corrected.positions[:, j]),
+            color,
+            name,
+            0.4,
         )
     if truth_hand is not None:
         ax.plot(

@@ -235,8 +235,7 @@ class _Linearization:
     @property
     def bx(self) -> FloatArray:
         """Gradient of the frames, (n, 12): ``[hand, object]`` per frame."""
-        n = self.big.shape[0]
-        return np.concatenate([self.gx[:n], self.gx[n:]], axis=1)
+        return _per_frame(self.gx)
 
 
 def _t(J: FloatArray) -> FloatArray:
@@ -269,8 +268,19 @@ def evaluate_cost(problem: CorrectionProblem, state: State) -> float:
     return _evaluate(_prepare(problem), _vertices(state), state.grasp).cost
 
 
-def _gradient(edges: _Edges, res: _Residuals) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The exact gradient ``J^T r``: of the vertices (2n, 6) and grasps (k, 6), and per edge.
+def _per_frame(v: FloatArray) -> FloatArray:
+    """Vertex rows (2n, 6), hands then objects, as frame rows (n, 12) ``[hand, object]``."""
+    n = len(v) // 2
+    return np.concatenate([v[:n], v[n:]], axis=1)
+
+
+def _per_vertex(x: FloatArray) -> FloatArray:
+    """Frame rows (n, 12) as vertex rows (2n, 6): the inverse of :func:`_per_frame`."""
+    return np.concatenate([x[:, :6], x[:, 6:]])
+
+
+def _gradient(edges: _Edges, res: _Residuals) -> tuple[FloatArray, FloatArray]:
+    """The exact gradient ``J^T r`` of the vertices (2n, 6) and of the grasps (k, 6).
 
     Every edge's error ``e`` has the derivative ``Jr^-1(e)`` with respect to a right
     perturbation of its error pose; the vertices' derivatives follow by the adjoint:
@@ -299,7 +309,7 @@ def _gradient(edges: _Edges, res: _Residuals) -> tuple[FloatArray, FloatArray, F
         gG = other_g[mb + mg :]
         for s in range(k):
             bg[s] = gG[edges.g_segment == s].sum(axis=0)
-    return gx, bg, grad
+    return gx, bg
 
 
 def _linearize(edges: _Edges, res: _Residuals) -> _Linearization:
@@ -314,7 +324,7 @@ def _linearize(edges: _Edges, res: _Residuals) -> _Linearization:
     su, sb, sg = edges.sections
     mb, mg = 2 * n - 1, len(edges.g_frame)
     A = ad(res.e)
-    gx, bg, _ = _gradient(edges, res)
+    gx, bg = _gradient(edges, res)
     if edges.sqrt_diag is not None:  # L (I + A/2) with L diagonal; A's diagonal is zero
         d = edges.sqrt_diag
         J = A * (0.5 * d)[:, :, None]
@@ -512,16 +522,8 @@ def solve_normal_equations(
 
 
 def _retract(X: SE3, G: SE3, dx: FloatArray, dg: FloatArray) -> tuple[SE3, SE3]:
-    n = len(X) // 2
-    dv = np.concatenate([dx[:, :6], dx[:, 6:]]) if n else np.zeros((0, 6))
-    return X @ SE3.exp(dv), (G @ SE3.exp(dg) if len(dg) else G)
-
-
-def retract(state: State, dx: FloatArray, dg: FloatArray) -> State:
     """``X . Exp(delta)`` for every vertex; ``dx`` is (n, 12) ``[hand, object]``, ``dg`` (k, 6)."""
-    X, G = _retract(_vertices(state), state.grasp, dx, dg)
-    n = len(state.hand)
-    return State(X[:n], X[n:], G)
+    return X @ SE3.exp(_per_vertex(dx)), (G @ SE3.exp(dg) if len(dg) else G)
 
 
 def solve(
@@ -567,7 +569,7 @@ def solve(
                 continue
             refreshed = True
         else:
-            gx, bg, _ = _gradient(edges, res)
+            gx, bg = _gradient(edges, res)
             bx = np.concatenate([gx[: edges.n], gx[edges.n :]], axis=1)
             refreshed = False
         dx, dg = factor.solve(bx, bg)
