@@ -286,22 +286,20 @@ def segment(
         )
     if opt.refine_ends:
         seen = obj.time_to_observation() <= opt.refine_max_unseen
-        speeds = np.linalg.norm(vo, axis=1), np.linalg.norm(vh, axis=1)
-        found = _refine(t, speeds[0], seen, speeds[1], found, opt)
+        hand_speed = np.linalg.norm(vh, axis=1)
+        found = _refine(t, np.linalg.norm(vo, axis=1), seen, hand_speed, found, opt)
     labels = np.full(len(t), REACH, dtype="<U12")
     for k, (a, b) in enumerate(found):
         labels[a:b] = MANIPULATION
-        nxt = found[k + 1][0] if k + 1 < len(found) else len(t)
-        if k + 1 < len(found):
-            mid = b + (nxt - b) // 2
-            labels[b:mid] = RETREAT
+        if k + 1 < len(found):  # before the next manipulation: half retreat, half reach
+            labels[b : b + (found[k + 1][0] - b) // 2] = RETREAT
         else:
             labels[b:] = RETREAT
+    result = Segmentation(t, labels, vh, vo, score)
     log.info(
         "segmentation: %s",
         ", ".join(
-            f"{lab} {t[a] - t[0]:.2f}-{t[b - 1] - t[0]:.2f} s"
-            for lab, a, b in Segmentation(t, labels, vh, vo, score).intervals()
+            f"{lab} {t[a] - t[0]:.2f}-{t[b - 1] - t[0]:.2f} s" for lab, a, b in result.intervals()
         ),
     )
-    return Segmentation(t, labels, vh, vo, score)
+    return result
