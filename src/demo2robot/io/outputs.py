@@ -16,6 +16,7 @@ import numpy as np
 from demo2robot.errors import InputError
 from demo2robot.io.tum import write_segments_csv, write_tum
 from demo2robot.se3 import SE3
+from demo2robot.trajectory import Trajectory
 
 
 @contextmanager
@@ -63,8 +64,8 @@ def write_grasp_json(path: str | Path, record: dict[str, Any]) -> None:
 
 def write_correction(
     folder: Path,
-    hand: Any,
-    obj: Any,
+    hand: Trajectory,
+    obj: Trajectory,
     labels: np.ndarray,
     grasps: SE3,
     segment_times: list[tuple[float, float]],
