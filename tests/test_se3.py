@@ -156,18 +156,6 @@ def test_series_and_closed_form_inverse_jacobians_agree(xi):
     )
 
 
-@given(tangents(), arrays(np.float64, (8, 6), elements=finite))
-def test_inverse_jacobian_transpose_apply(xi, v):
-    from demo2robot.se3 import right_jacobian_inv_transpose_apply
-
-    v = v[: len(xi)] if len(v) >= len(xi) else np.resize(v, (len(xi), 6))
-    expected = np.einsum("mji,mj->mi", right_jacobian_inv(xi), v)
-    scale = 1.0 + np.abs(xi).max() * np.abs(v).max()
-    np.testing.assert_allclose(
-        right_jacobian_inv_transpose_apply(xi, v), expected, atol=1e-10 * scale
-    )
-
-
 @settings(max_examples=50)
 @given(tangents(max_angle=2.5))
 def test_right_jacobian_and_its_inverse(xi):

@@ -207,7 +207,9 @@ def test_optimum_is_stationary_and_lower_than_neighbours():
     state, summary = solve(p, TIGHT)
     assert summary.converged
     lin = linearize(p, state)
-    assert np.abs(lin.bx).max() < 1e-7 and np.abs(lin.bg).max() < 1e-7
+    # the initial gradient is ~10; a cost-based stop cannot see below the cost's rounding
+    # (~1e-14 relative), which leaves gradients of ~1e-7 at this problem's curvature
+    assert np.abs(lin.bx).max() < 1e-6 and np.abs(lin.bg).max() < 1e-6
     for _ in range(20):
         which = ["hand", "obj", "grasp"][rng.integers(3)]
         n = len(getattr(state, which))
@@ -221,19 +223,60 @@ def _dense_normal_equations(lin, n, k, segment_of_frame):
     """The normal matrix and gradient assembled densely from the linearization's blocks."""
     N = 12 * n
     A = np.zeros((N + 6 * k, N + 6 * k))
-    for i in range(n):
-        D = lin.big[i, :12]
-        A[12 * i : 12 * i + 12, 12 * i : 12 * i + 12] = np.tril(D) + np.tril(D, -1).T
-        if i + 1 < n:
-            off = lin.big[i, 12:24]
-            A[12 * i + 12 : 12 * i + 24, 12 * i : 12 * i + 12] = off
-            A[12 * i : 12 * i + 12, 12 * i + 12 : 12 * i + 24] = off.T
+    band = lin.band  # band[j, d] = A[j + d, j]
+    for d in range(band.shape[1]):
+        j = np.arange(N - d)
+        A[j + d, j] = band[: N - d, d]
+        A[j, j + d] = band[: N - d, d]
     for e, (i, s) in enumerate(segment_of_frame):
         A[12 * i : 12 * i + 12, N + 6 * s : N + 6 * s + 6] = lin.B[e]
         A[N + 6 * s : N + 6 * s + 6, 12 * i : 12 * i + 12] = lin.B[e].T
     for s in range(k):
         A[N + 6 * s : N + 6 * s + 6, N + 6 * s : N + 6 * s + 6] = lin.C[s]
     return A, np.concatenate([lin.bx.ravel(), lin.bg.ravel()])
+
+
+def _whitened_residuals(p: CorrectionProblem, state: State) -> np.ndarray:
+    """Every edge's ``L e`` stacked, from the numpy SE(3) module (independent of the kernels)."""
+    H, O, G = state.hand, state.obj, state.grasp
+    errors = []
+    for u, X in ((p.hand_prior, H), (p.object_prior, O)):
+        errors.append((u.sqrt_info, (u.measurement.inv() @ X[u.index]).log()))
+    for c, X in ((p.hand_smooth, H), (p.object_smooth, O)):
+        errors.append((c.sqrt_info, (c.measurement.inv() @ X[:-1].inv() @ X[1:]).log()))
+    g = p.grasp_edges
+    errors.append((g.sqrt_info, (G[g.segment].inv() @ O[g.index].inv() @ H[g.index]).log()))
+    return np.concatenate([np.einsum("mij,mj->mi", L, e) for L, e in errors]).ravel()
+
+
+def test_normal_matrix_is_gauss_newton_of_the_finite_difference_jacobian():
+    """``J'J`` and ``J'r`` of the kernels against a central-difference Jacobian of the
+    residuals computed with numpy, in the solver's order of unknowns."""
+    rng = np.random.default_rng(13)
+    p = random_problem(rng)
+    n, k = p.n_frames, p.n_grasps
+    state = State(p.hand, p.obj, p.grasp)
+    r = _whitened_residuals(p, state)
+    lin = linearize(p, state)
+    assert lin.cost == pytest.approx(0.5 * r @ r, rel=1e-12)
+    columns = []
+    unknowns = [(w, i) for i in range(n) for w in ("hand", "obj")] + [
+        ("grasp", s) for s in range(k)
+    ]
+    eps = 1e-6
+    for which, i in unknowns:
+        for c in range(6):
+            d = np.zeros(6)
+            d[c] = eps
+            plus = _whitened_residuals(p, _perturbed(state, which, i, d))
+            minus = _whitened_residuals(p, _perturbed(state, which, i, -d))
+            columns.append((plus - minus) / (2 * eps))
+    J = np.stack(columns, axis=1)
+    g = p.grasp_edges
+    A, b = _dense_normal_equations(lin, n, k, zip(g.index, g.segment, strict=True))
+    scale = np.abs(J.T @ J).max()
+    np.testing.assert_allclose(A, J.T @ J, atol=1e-7 * scale)
+    np.testing.assert_allclose(b, J.T @ r, atol=1e-7 * np.abs(J.T @ r).max())
 
 
 @pytest.mark.parametrize("gap", [False, True])
@@ -276,13 +319,11 @@ def test_banded_schur_solve_matches_a_dense_solve(gap):
 
 
 def test_schur_tail_reaching_the_end_of_the_chain():
-    """A segment ending a few frames before the last one: the tail's last chunk is short."""
-    from demo2robot.correct.solver import _TAIL_CHUNK, _prepare, solve_normal_equations
+    """Weak priors and stiff chains: the Schur column's tail does not decay before the end."""
+    from demo2robot.correct.solver import _prepare, solve_normal_equations
 
     rng = np.random.default_rng(5)
-    # the first forward chunk covers the segment and _TAIL_CHUNK rows more, ending one frame
-    # (12 rows < BANDWIDTH) before the last: the next chunk is shorter than the coupling
-    n = _TAIL_CHUNK // 12 + 40
+    n = 104
     H, O = SE3.exp(rng.normal(scale=0.2, size=(n, 6))), SE3.exp(rng.normal(scale=0.2, size=(n, 6)))
     eye = lambda m, w: np.broadcast_to(np.eye(6) * w, (m, 6, 6)).copy()  # noqa: E731
     seg = np.arange(5, 39)

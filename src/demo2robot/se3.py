@@ -11,8 +11,9 @@ Conventions (see ``DESIGN.md``):
   is the matching inverse right Jacobian, ``Log(Exp(xi) Exp(d)) ~= xi + Jr^-1(xi) d``.
 
 Rotations are converted with :class:`scipy.spatial.transform.Rotation`; the batched Jacobians
-and the ``V`` matrices are written out in numpy because they are the hot loop of the trajectory
-correction.
+and the ``V`` matrices are written out in numpy. The correction solver's hot loop runs compiled
+per-edge versions of the same formulas (:mod:`demo2robot.correct.kernels`), which the tests
+hold to this module.
 """
 
 from __future__ import annotations
@@ -219,47 +220,6 @@ def right_jacobian_inv(xi: ArrayLike) -> FloatArray:
     out[~large] = _right_jacobian_inv_series(x[~large])
     out[large] = _right_jacobian_inv_closed(x[large])
     return out
-
-
-def right_jacobian_inv_transpose_apply(xi: ArrayLike, v: ArrayLike) -> FloatArray:
-    """``Jr^-1(xi)^T v`` row-wise without forming the matrices, shapes (m, 6).
-
-    With ``Jr^-1(xi) = [[K, -K Q K], [0, K]]`` (``K = Jr_SO3(phi)^-1``, ``Q = Q(-rho, -phi)``,
-    see :func:`right_jacobian_inv`): ``[K' v1, K' (v2 - Q' K' v1)]``, fourteen cross products
-    on component arrays. Exact for every angle below 2 pi.
-    """
-    x = np.asarray(xi, dtype=np.float64)
-    u = np.asarray(v, dtype=np.float64)
-    _, _, b, c, d, e = _angle_coefficients(x[:, 3:])
-    rho, phi = -x[:, :3].T, -x[:, 3:].T  # Q is evaluated at (-rho, -phi); K' only sees phi^2
-
-    def k_t(w: FloatArray) -> FloatArray:
-        # K' = I - hat(phi)/2 + c hat(phi)^2; `phi` holds -phi, which flips only the odd term
-        pw = cross3(phi, w)
-        return w + 0.5 * pw + c * cross3(phi, pw)
-
-    def q_t(w: FloatArray) -> FloatArray:
-        # Q(rho, phi)' w, Q = 1/2 R + b (PR + RP + PRP) + d (PPR + RPP - 3 PRP) + e (PRPP + PPRP)
-        pw = cross3(phi, w)
-        ppw = cross3(phi, pw)
-        rw = cross3(rho, w)
-        rpw = cross3(rho, pw)
-        rppw = cross3(rho, ppw)
-        prw = cross3(phi, rw)
-        prpw = cross3(phi, rpw)
-        pprw = cross3(phi, prw)
-        pprpw = cross3(phi, prpw)
-        prppw = cross3(phi, rppw)
-        return (
-            -0.5 * rw
-            + b * (rpw + prw - prpw)
-            + d * (-rppw - pprw + 3.0 * prpw)
-            + e * (pprpw + prppw)
-        )
-
-    out1 = k_t(np.ascontiguousarray(u[:, :3].T))
-    out2 = k_t(np.ascontiguousarray(u[:, 3:].T) - q_t(out1))
-    return np.concatenate([out1.T, out2.T], axis=1)
 
 
 #: Above this rotation angle the axis is taken from the symmetric part (scipy) instead.
