@@ -21,6 +21,7 @@ promise; the gradient stays exact, so this changes the way to the optimum, not t
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -31,7 +32,12 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf
 
 from demo2robot.correct import kernels
-from demo2robot.correct.problem import CorrectionProblem
+from demo2robot.correct.problem import (
+    ChainEdges,
+    CorrectionProblem,
+    GraspEdges,
+    UnaryEdges,
+)
 from demo2robot.se3 import SE3
 
 log = logging.getLogger(__name__)
@@ -411,6 +417,42 @@ def solve_normal_equations(
     return _factorize(edges, lin, lam, min_diagonal).solve(lin.bx, lin.bg)
 
 
+@functools.cache
+def compile_kernels() -> float:
+    """Compile (or load from numba's cache) every kernel the solver calls, once per process,
+    on a three-frame graph with one grasp. :func:`solve` calls it before its clock starts, so
+    that its summary times the solve; returns the seconds it took."""
+    t0 = time.perf_counter()
+    X = SE3.exp(np.full((3, 6), 0.01))
+    info = np.broadcast_to(np.eye(6), (3, 6, 6)).copy()
+    frames = np.arange(3)
+    problem = CorrectionProblem(
+        hand=X,
+        obj=SE3.identity(3),
+        grasp=SE3.identity(1),
+        hand_prior=UnaryEdges(frames, SE3.identity(3), info),
+        object_prior=UnaryEdges(frames, SE3.identity(3), info),
+        hand_smooth=ChainEdges(SE3.identity(2), info[:2]),
+        object_smooth=ChainEdges(SE3.identity(2), info[:2]),
+        grasp_edges=GraspEdges(frames, np.zeros(3, np.intp), info),
+    )
+    edges = _prepare(problem)
+    V = _Vertices.of(State(problem.hand, problem.obj, problem.grasp))
+    _accumulate(edges, V, kernels.COST)
+    _accumulate(edges, V, kernels.GRADIENT)
+    lin = _accumulate(edges, V, kernels.NORMAL)
+    dx, dg = _factorize(edges, lin, 0.0, 1e-6, consume=True).solve(lin.bx, lin.bg)
+    V.retract(dx, dg)
+    seconds = time.perf_counter() - t0
+    # over a second means compiled rather than loaded: worth saying, it happens once
+    log.log(
+        logging.INFO if seconds > 1.0 else logging.DEBUG,
+        "correction kernels ready in %.2f s",
+        seconds,
+    )
+    return seconds
+
+
 def solve(
     problem: CorrectionProblem, options: SolverOptions | None = None
 ) -> tuple[State, SolverSummary]:
@@ -428,6 +470,7 @@ def solve(
     summary : SolverSummary
     """
     opt = options or SolverOptions()
+    compile_kernels()
     t0 = time.perf_counter()
     edges = _prepare(problem)
     V = _Vertices.of(State(problem.hand, problem.obj, problem.grasp))
