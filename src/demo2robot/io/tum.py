@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from demo2robot.errors import InputError
+from demo2robot.segment import LABELS
 from demo2robot.trajectory import Trajectory
 
 COLUMNS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
@@ -155,3 +156,77 @@ def write_segments_csv(
         fh.write("timestamp,segment,hand_observed,object_observed\n")
         for t, s, h, o in zip(timestamps, labels, hand_observed, object_observed, strict=True):
             fh.write(f"{t:.9f},{s},{int(bool(h))},{int(bool(o))}\n")
+
+
+def read_segments_csv(path: str | Path) -> tuple[np.ndarray, list[str]]:
+    """Read ``segments.csv`` as written by :func:`write_segments_csv`.
+
+    Returns
+    -------
+    timestamps : ndarray, shape (n,)
+    labels : list of str
+        ``reach``, ``manipulation`` or ``retreat``.
+
+    Raises
+    ------
+    InputError
+        Naming the file and line: unreadable, no ``timestamp`` and ``segment`` columns, a stamp
+        that is not a number or not increasing, an unknown label, or no rows.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise InputError(f"cannot read file: {reason}", path) from None
+    reader = csv.reader(io.StringIO(text))
+    header = [h.strip() for h in next(reader, [])]
+    if "timestamp" not in header or "segment" not in header:
+        raise InputError("expected a header with timestamp and segment columns", path, 1)
+    it, iseg = header.index("timestamp"), header.index("segment")
+    stamps: list[float] = []
+    labels: list[str] = []
+    for lineno, row in enumerate(reader, start=2):
+        if not row or not "".join(row).strip():
+            continue
+        if len(row) != len(header):
+            raise InputError(f"expected {len(header)} columns, got {len(row)}", path, lineno)
+        try:
+            t = float(row[it])
+        except ValueError:
+            raise InputError(f"not a number: {row[it]!r}", path, lineno) from None
+        if not math.isfinite(t) or (stamps and t <= stamps[-1]):
+            raise InputError(f"timestamp {row[it]!r} is not finite and increasing", path, lineno)
+        label = row[iseg].strip()
+        if label not in LABELS:
+            expected = ", ".join(LABELS)
+            raise InputError(f"unknown segment {label!r} (expected {expected})", path, lineno)
+        stamps.append(t)
+        labels.append(label)
+    if not stamps:
+        raise InputError("no rows", path)
+    return np.asarray(stamps), labels
+
+
+def read_corrected(folder: str | Path) -> tuple[Trajectory, Trajectory, list[str]]:
+    """Read the output folder of ``demo2robot correct``: hand, object and segment labels, all
+    on one timeline.
+
+    Raises
+    ------
+    InputError
+        If a file is missing or bad, or the three files do not share their timestamps.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError("not a folder (expected the output of demo2robot correct)", folder)
+    for name in ("hand.tum", "object.tum", "segments.csv"):
+        if not (folder / name).is_file():
+            raise InputError(f"missing {name} (expected the output of demo2robot correct)", folder)
+    hand = read_trajectory(folder / "hand.tum")
+    obj = read_trajectory(folder / "object.tum")
+    stamps, labels = read_segments_csv(folder / "segments.csv")
+    for name, t in (("object.tum", obj.timestamps), ("segments.csv", stamps)):
+        if len(t) != len(hand.timestamps) or not np.allclose(t, hand.timestamps, rtol=0, atol=1e-6):
+            raise InputError(f"{name} is not on the timeline of hand.tum", folder)
+    return hand, obj, labels
