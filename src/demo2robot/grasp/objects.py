@@ -37,6 +37,8 @@ class ObjectModel:
     mesh : trimesh.Trimesh
     points : ndarray, shape (m, 3)
         Surface samples, about ``spacing`` apart, in the object frame.
+    normals : ndarray, shape (m, 3)
+        Outward unit normals of the faces the samples lie on.
     face_centres : ndarray, shape (f, 3)
         Triangle centroids (``p_o`` of eq. 10 is the closest one to the TCP).
     spacing : float
@@ -46,6 +48,7 @@ class ObjectModel:
 
     mesh: trimesh.Trimesh
     points: FloatArray
+    normals: FloatArray
     face_centres: FloatArray
     spacing: float
     name: str = ""
@@ -65,6 +68,22 @@ class ObjectModel:
     def face_tree(self) -> cKDTree:
         """A k-d tree of :attr:`face_centres`."""
         return cKDTree(self.face_centres)
+
+    @cached_property
+    def sample_tree(self) -> cKDTree:
+        """A k-d tree of :attr:`points`."""
+        return cKDTree(self.points)
+
+    def inside(self, query: FloatArray) -> NDArray[np.bool_]:
+        """Whether points (q, 3) lie inside the object, by the side of the closest sample's
+        face they are on; reliable a sample spacing or more from the surface. For a mesh that
+        does not enclose a volume (not watertight), nothing is inside."""
+        query = np.asarray(query, dtype=np.float64).reshape(-1, 3)
+        if not self.mesh.is_watertight:
+            return np.zeros(len(query), dtype=bool)
+        _, idx = self.sample_tree.query(query)
+        side = np.einsum("ij,ij->i", query - self.points[idx], self.normals[idx])
+        return np.asarray(side < 0.0)
 
     @property
     def extent(self) -> FloatArray:
@@ -107,10 +126,14 @@ def object_from_mesh(
     if not area > 0:
         raise ValueError("the mesh has no surface area")
     count = int(np.clip(np.ceil(area / spacing**2), 1, max_points))
-    points, _ = trimesh.sample.sample_surface(mesh, count, seed=seed)
+    if mesh.is_watertight and mesh.volume < 0:
+        mesh = mesh.copy()
+        mesh.invert()  # faces wound inwards: make the normals point out
+    points, faces = trimesh.sample.sample_surface(mesh, count, seed=seed)
     return ObjectModel(
         mesh=mesh,
         points=np.ascontiguousarray(points, dtype=np.float64),
+        normals=np.ascontiguousarray(mesh.face_normals[faces], dtype=np.float64),
         face_centres=np.ascontiguousarray(mesh.triangles_center, dtype=np.float64),
         spacing=float(np.sqrt(area / count)),
         name=name,

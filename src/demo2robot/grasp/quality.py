@@ -12,8 +12,8 @@ pose:
   face centre ``p_o`` plus ``R``;
 * ``psi = w d_g + (1 - w) d_d`` (eq. 9);
 * ``clearance``: the smallest signed distance of a surface sample to the open gripper's boxes
-  (negative inside one), a continuous stand-in for the collision constraint that
-  :func:`collides` then checks exactly.
+  (negative inside one, and negative when a box's centre is inside the solid), a continuous
+  stand-in for the collision constraint that :func:`collides` then checks exactly.
 
 Given candidate grasps from a planner (``candidates``), ``d_g`` becomes the distance to the
 closest one, measured like ``d_d`` (the paper's last paragraph of §V-A).
@@ -265,6 +265,10 @@ def evaluate(
         soft,
     )
     in_gripper = weight > 0
+    # a gripper wholly inside a solid touches no surface: its boxes' centres tell
+    world_centres = np.einsum("mij,bj->mbi", R, centres) + position[:, None, :]
+    buried = model.inside(world_centres.reshape(-1, 3)).reshape(len(position), -1).any(axis=1)
+    clearance = np.where(buried, -np.abs(clearance), clearance)
     if candidates is not None:
         d_g = pose_distance(position, q, candidates, options.beta).min(axis=1)
     else:
@@ -288,6 +292,9 @@ def collides(model: ObjectModel, gripper: GripperSpec, pose: SE3) -> bool:
     """Whether the open gripper at ``pose`` (``T_object_tcp``, length 1) intersects the mesh,
     exactly (fcl, box against the mesh's BVH)."""
     R, t = pose.rotation[0], pose.translation[0]
+    centres, _ = gripper.boxes()
+    if model.inside(centres @ R.T + t).any():
+        return True  # wholly inside the solid, where fcl sees no triangle
     request = fcl.CollisionRequest()
     for box, centre in gripper_collision_objects(gripper):
         obj = fcl.CollisionObject(box, fcl.Transform(R, R @ centre + t))
