@@ -203,6 +203,98 @@ def simulate_cmd(
     typer.echo(f"wrote {task} demonstration (seed {seed}) to {out}")
 
 
+GripperOption = Annotated[
+    str, typer.Option("--gripper", help="A preset (pr2, panda) or a gripper spec TOML file.")
+]
+
+
+@app.command("adapt-grasp")
+@_guard
+def adapt_grasp_cmd(
+    folders: Annotated[
+        list[Path], typer.Argument(metavar="DIR...", help="Outputs of `correct`, one object.")
+    ],
+    mesh: Annotated[Path, typer.Option(help="Object mesh in the object's tracked frame.")],
+    out: Annotated[Path, typer.Option("--output", "-o", help="GRASP.json to write.")],
+    gripper: GripperOption = "pr2",
+    w: Annotated[float, typer.Option("-w", help="Grasp quality against closeness (eq. 9).")] = 0.5,
+    beta: Annotated[float, typer.Option(help="Rotation against translation (eq. 5).")] = 10.0,
+    grid_step: Annotated[float, typer.Option(help="Grid spacing, metres.")] = 0.02,
+    candidates: Annotated[
+        Path | None,
+        typer.Option(help="Grasps from a planner (JSON); quality = distance to the closest."),
+    ] = None,
+    plot: Annotated[Path | None, typer.Option(help="Also write this figure (PNG).")] = None,
+) -> None:
+    """Adapt the demonstrated grasp to the robot's gripper (paper §V-A).
+
+    Writes GRASP.json: the grasp T_object_tcp (position, quaternion_xyzw) with psi, d_g, d_d,
+    object_in_gripper, collision_free and seconds. Exit 2 if no collision-free grasp holding
+    the object lies near the demonstrations.
+    """
+    from demo2robot.grasp import GraspOptions, adapt_grasp, load_gripper, load_object
+    from demo2robot.io.outputs import atomic_files, read_grasps_json, write_grasp_json
+    from demo2robot.pipeline import load_demonstrated_grasps
+
+    try:
+        options = GraspOptions(w=w, beta=beta, grid_step=grid_step)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    spec = load_gripper(gripper)
+    model = load_object(mesh)
+    demonstrated = load_demonstrated_grasps(folders)
+    planned = read_grasps_json(candidates) if candidates is not None else None
+    result = adapt_grasp(demonstrated, model, spec, options, planned)
+    outputs = [out] if plot is None else [out, plot]
+    with atomic_files(*outputs) as tmp:
+        write_grasp_json(tmp[0], {**result.record(), "gripper": spec.name})
+        if plot is not None:
+            from demo2robot.plots import grasp_figure
+
+            fig = grasp_figure(
+                model.points,
+                demonstrated,
+                result.grasp,
+                spec.boxes(),
+                result.starts,
+                f"{model.name}: psi {result.psi:.4f}, d_g {result.d_g:.4f}, d_d {result.d_d:.4f}",
+            )
+            fig.savefig(tmp[1], dpi=120, format="png")
+    p, q = result.grasp.translation[0], result.grasp.quat_xyzw[0]
+    typer.echo(
+        f"{len(demonstrated)} demonstrated grasps, {result.grid_poses} grid poses; grasp at "
+        f"[{p[0]:.4f} {p[1]:.4f} {p[2]:.4f}] q [{q[0]:.3f} {q[1]:.3f} {q[2]:.3f} {q[3]:.3f}], "
+        f"psi {result.psi:.4f}, in gripper {result.object_in_gripper}, collision free "
+        f"{result.collision_free} ({result.seconds:.2f} s); wrote {out}"
+    )
+
+
+@app.command("sample-grasps")
+@_guard
+def sample_grasps_cmd(
+    mesh: Annotated[Path, typer.Option(help="Object mesh.")],
+    out: Annotated[Path, typer.Option("--output", "-o", help="GRASPS.json to write.")],
+    gripper: GripperOption = "pr2",
+    count: Annotated[int, typer.Option(help="Grasps wanted.")] = 100,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+) -> None:
+    """Sample collision-free antipodal grasps on a mesh (for adapt-grasp --candidates)."""
+    from demo2robot.grasp import load_gripper, load_object, sample_antipodal
+    from demo2robot.io.outputs import atomic_files, grasp_record, write_grasp_json
+
+    if count < 1:
+        raise InputError(f"--count must be at least 1, got {count}")
+    spec = load_gripper(gripper)
+    model = load_object(mesh)
+    grasps = sample_antipodal(model, spec, count=count, seed=seed)
+    if len(grasps) == 0:
+        raise InputError(f"no antipodal grasp fits the gripper ({spec.name})", mesh)
+    with atomic_files(out) as tmp:
+        records = [grasp_record(grasps[i]) for i in range(len(grasps))]
+        write_grasp_json(tmp[0], {"gripper": spec.name, "grasps": records})
+    typer.echo(f"{len(grasps)} grasps; wrote {out}")
+
+
 def main() -> None:
     """Console entry point."""
     app(prog_name="demo2robot")

@@ -1,4 +1,5 @@
-"""The chain of steps that exists so far, composed: load, time-match, segment, correct."""
+"""The chain of steps that exists so far, composed: load, time-match, segment, correct; and
+the demonstrated grasps of corrected demonstrations for grasp adaption."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ from typing import Any
 
 from demo2robot.align import match
 from demo2robot.correct import CorrectionResult, CorrectOptions, correct
-from demo2robot.io import read_trajectory
+from demo2robot.errors import InputError
+from demo2robot.io import read_corrected, read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
+from demo2robot.se3 import SE3
 from demo2robot.segment import Segmentation, SegmentOptions, segment
 from demo2robot.trajectory import Trajectory
 
@@ -115,3 +118,26 @@ def write_outputs(
             writer(tmp)
     log.info("wrote %s", out)
     return out
+
+
+def load_demonstrated_grasps(folders: Sequence[str | Path]) -> SE3:
+    """``X_G`` (eq. 4) of several corrected demonstrations of one object: ``T_object_hand``
+    at every manipulation frame of the outputs of ``demo2robot correct`` in ``folders``.
+
+    Raises
+    ------
+    InputError
+        If a folder is not such an output or has no manipulation frame.
+    """
+    from demo2robot.grasp import demonstrated_grasps
+
+    parts = []
+    for folder in folders:
+        hand, obj, labels = read_corrected(folder)
+        grasps = demonstrated_grasps(hand, obj, labels)
+        if len(grasps) == 0:
+            raise InputError("no manipulation frame in segments.csv", Path(folder) / "segments.csv")
+        parts.append(grasps)
+    if not parts:
+        raise InputError("no demonstration folder given")
+    return SE3.concatenate(parts)

@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from demo2robot.se3 import SE3
 from demo2robot.segment import Segmentation
 from demo2robot.trajectory import Trajectory
 
@@ -178,4 +179,73 @@ def correction_figure(
     plot_relative_position(axes[3], hand_corrected, obj_corrected, segmentation, "corrected")
     axes[3].legend(fontsize=6)
     axes[3].set_yscale("symlog", linthresh=1.0)
+    return fig
+
+
+def _box_outline(centre: np.ndarray, half: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The 12 edges of a box (centre, half extents in the frame (R, t)) as (12, 2, 3)."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = (centre + signs * half) @ R.T + t
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if np.sum(signs[a] != signs[b]) == 1]
+    return np.array([[corners[a], corners[b]] for a, b in edges])
+
+
+def plot_grasp_view(
+    ax: Axes,
+    points: np.ndarray,
+    demonstrated: SE3,
+    grasp: SE3,
+    boxes: tuple[np.ndarray, np.ndarray],
+    view: tuple[int, int],
+    starts: SE3 | None = None,
+) -> Axes:
+    """One orthogonal view (the object-frame axes ``view``) of a grasp adaption, as Fig. 4 of
+    the paper: the object's surface samples, the demonstrated grasps (black, with their
+    approach axes), the grid starts and the adapted gripper (green outline)."""
+    a, b = view
+    ax.plot(points[:, a], points[:, b], ".", ms=1, color="tab:blue", alpha=0.15, label="object")
+    p = demonstrated.translation
+    z = demonstrated.rotation[:, :, 2] * 0.03
+    ax.plot(p[:, a], p[:, b], ".", ms=3, color="black", label="demonstrated")
+    step = max(1, len(p) // 15)
+    for i in range(0, len(p), step):
+        ax.plot([p[i, a], p[i, a] + z[i, a]], [p[i, b], p[i, b] + z[i, b]], "-", lw=0.6, color="k")
+    if starts is not None and len(starts):
+        s = starts.translation
+        ax.plot(s[:, a], s[:, b], "x", ms=5, color="tab:orange", label="grid starts")
+    R, t = grasp.rotation[0], grasp.translation[0]
+    label: str | None = "adapted gripper"
+    for c, h in zip(*boxes, strict=True):
+        for edge in _box_outline(c, h, R, t):
+            ax.plot(edge[:, a], edge[:, b], "-", lw=1.2, color="tab:green", label=label)
+            label = None
+    ax.plot([t[a]], [t[b]], "o", ms=5, color="tab:green", label="TCP")
+    ax.set_xlabel(f"{_AXES[a]} (m)")
+    ax.set_ylabel(f"{_AXES[b]} (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    return ax
+
+
+def grasp_figure(
+    points: np.ndarray,
+    demonstrated: SE3,
+    grasp: SE3,
+    boxes: tuple[np.ndarray, np.ndarray],
+    starts: SE3 | None = None,
+    title: str = "",
+) -> Figure:
+    """Top (x-y) and side (x-z) views of a grasp adaption in the object frame."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 5), layout="constrained")
+    for k, (view, name) in enumerate((((0, 1), "top view"), ((0, 2), "side view"))):
+        ax = plot_grasp_view(
+            fig.add_subplot(1, 2, k + 1), points, demonstrated, grasp, boxes, view, starts
+        )
+        ax.set_title(name)
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    unique = dict(zip(labels, handles, strict=True))
+    fig.legend(unique.values(), unique.keys(), loc="outside lower center", ncols=5, fontsize=8)
+    if title:
+        fig.suptitle(title)
     return fig

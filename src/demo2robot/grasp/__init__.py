@@ -1,5 +1,6 @@
 """Grasp adaption (paper §V-A): from demonstrated hand poses to a robot grasp ``x_g*``."""
 
+from demo2robot.grasp.antipodal import sample_antipodal
 from demo2robot.grasp.gripper import DEFAULT_GRIPPER, GripperSpec, load_gripper, presets
 from demo2robot.grasp.objects import ObjectModel, load_object, object_from_mesh
 from demo2robot.grasp.quality import (
@@ -27,4 +28,5 @@ __all__ = [
     "load_object",
     "object_from_mesh",
     "presets",
+    "sample_antipodal",
 ]

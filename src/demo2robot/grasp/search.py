@@ -28,6 +28,7 @@ from demo2robot.errors import InputError
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.grasp.objects import ObjectModel
 from demo2robot.grasp.quality import Evaluation, GraspOptions, collides, evaluate
+from demo2robot.io.outputs import grasp_record
 from demo2robot.se3 import SE3
 
 log = logging.getLogger(__name__)
@@ -82,8 +83,7 @@ class GraspResult:
     def record(self) -> dict[str, object]:
         """The GRASP.json content of ``DESIGN.md``."""
         return {
-            "position": self.grasp.translation[0].tolist(),
-            "quaternion_xyzw": self.grasp.quat_xyzw[0].tolist(),
+            **grasp_record(self.grasp),
             "psi": self.psi,
             "d_g": self.d_g,
             "d_d": self.d_d,

@@ -49,6 +49,36 @@ def atomic_directory(out: str | Path) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+@contextmanager
+def atomic_files(*paths: str | Path) -> Iterator[list[Path]]:
+    """Yield temporary paths beside ``paths`` that replace them when the block succeeds.
+
+    On an exception no file in ``paths`` is touched and the temporary files are removed.
+    """
+    targets = [Path(p) for p in paths]
+    temps: list[Path] = []
+    try:
+        for target in targets:
+            if target.is_dir():
+                raise InputError("output exists and is a directory", target)
+            parent = target.parent if str(target.parent) else Path(".")
+            try:
+                parent.mkdir(parents=True, exist_ok=True)
+                fd, name = tempfile.mkstemp(
+                    prefix=f".{target.name}.", suffix=target.suffix, dir=parent
+                )
+            except OSError as exc:
+                raise InputError(f"cannot write the output: {exc.strerror}", target) from None
+            os.close(fd)
+            temps.append(Path(name))
+        yield temps
+        for tmp, target in zip(temps, targets, strict=True):
+            os.replace(tmp, target)
+    finally:
+        for tmp in temps:
+            tmp.unlink(missing_ok=True)
+
+
 def grasp_record(grasp: SE3) -> dict[str, list[float]]:
     """``{"position": [x, y, z], "quaternion_xyzw": [...]}`` of a single pose."""
     return {
@@ -99,3 +129,47 @@ def write_correction(
     ]
     record.update(extra or {})
     write_grasp_json(folder / "grasp.json", record)
+
+
+def _pose_from_record(item: Any, source: Path, where: str) -> tuple[list[float], list[float]]:
+    if not isinstance(item, dict):
+        raise InputError(f"{where}: expected an object with position and quaternion_xyzw", source)
+    p, q = item.get("position"), item.get("quaternion_xyzw")
+    shape_error = InputError(f"{where}: position must be 3 numbers, quaternion_xyzw 4", source)
+    if not (isinstance(p, list) and len(p) == 3 and isinstance(q, list) and len(q) == 4):
+        raise shape_error
+    try:
+        values = [float(v) for v in p + q]
+    except (TypeError, ValueError):
+        raise shape_error from None
+    if not all(np.isfinite(values)):
+        raise InputError(f"{where}: NaN or infinite value", source)
+    if np.linalg.norm(values[3:]) < 1e-9:
+        raise InputError(f"{where}: zero quaternion", source)
+    return values[:3], values[3:]
+
+
+def read_grasps_json(path: str | Path) -> SE3:
+    """Read grasps (``T_object_tcp``), a JSON list of ``{"position", "quaternion_xyzw"}``
+    objects or an object whose ``grasps`` key holds that list (as a grasp planner or
+    :func:`demo2robot.grasp.sample_antipodal` writes them).
+
+    Raises
+    ------
+    InputError
+        Naming the file and the entry: unreadable, not JSON, no grasps, a malformed entry.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror}", path) from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
+    items = data.get("grasps") if isinstance(data, dict) else data
+    if not isinstance(items, list) or not items:
+        raise InputError("expected a non-empty list of grasps (or a 'grasps' key)", path)
+    poses = [_pose_from_record(item, path, f"grasp {i}") for i, item in enumerate(items)]
+    position = np.array([p for p, _ in poses])
+    quat = np.array([q for _, q in poses])
+    return SE3.from_pos_quat(position, quat / np.linalg.norm(quat, axis=1, keepdims=True))
