@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import fcl
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
@@ -72,6 +72,9 @@ class GraspOptions:
         result is checked exactly against the mesh.
     max_iterations : int
         Iterations of each local refinement (SLSQP).
+    max_evaluations : int
+        Objective evaluations per refinement (a gradient's batch counts once); past them the
+        best feasible point evaluated is taken.
     tolerance : float
         SLSQP's precision goal for the objective (``ftol``). Finer goals than the objective's
         resolution (the sample spacing) only make SLSQP's line search thrash.
@@ -89,6 +92,7 @@ class GraspOptions:
     quaternion_bound: float = 0.5
     clearance_margin: float | None = None
     max_iterations: int = 60
+    max_evaluations: int = 120
     tolerance: float = 1e-6
 
     def __post_init__(self) -> None:
@@ -117,57 +121,90 @@ def _ramp(u, width):
     return min(max(u / width + 0.5, 0.0), 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _in_gripper_and_clearance(
-    points, R, t, half_open, half_length, plane_tol, centres, halves, reach, soft
+    points,
+    centre,
+    first,
+    last,
+    R,
+    t,
+    half_open,
+    half_length,
+    plane_tol,
+    centres,
+    halves,
+    reach,
+    soft,
 ):
-    """Per pose ``m``: the weight of the samples in the gripper (their number when ``soft`` is
+    """Per pose ``k``: the weight of the samples in the gripper (their number when ``soft`` is
     0, else each weighted by ramps of width ``soft`` across the region's faces), the mean y and
-    z of their projections (TCP frame), and the clearance of all samples to the gripper boxes
-    (capped at ``reach``)."""
-    m = R.shape[0]
+    z of their projections (TCP frame), and the clearance of the samples to the gripper boxes
+    (capped at ``reach``).
+
+    The poses come in groups ``first[g]:last[g]`` at (nearly) one position ``centre[g]``: each
+    group first gathers the samples within ``reach`` (plus its spread) of that position, its
+    poses (the grid's orientations, a gradient's steps) then look at those only.
+    """
+    m, n, groups = R.shape[0], points.shape[0], centre.shape[0]
     weight = np.zeros(m)
     mean_y = np.zeros(m)
     mean_z = np.zeros(m)
     clearance = np.full(m, reach)
     reach2 = reach * reach
-    for k in range(m):
-        sy = 0.0
-        sz = 0.0
-        sw = 0.0
-        best = reach
-        for i in range(points.shape[0]):
-            d0 = points[i, 0] - t[k, 0]
-            d1 = points[i, 1] - t[k, 1]
-            d2 = points[i, 2] - t[k, 2]
-            if d0 * d0 + d1 * d1 + d2 * d2 > reach2:
-                continue
-            # q = R' (p - t)
-            x = R[k, 0, 0] * d0 + R[k, 1, 0] * d1 + R[k, 2, 0] * d2
-            y = R[k, 0, 1] * d0 + R[k, 1, 1] * d1 + R[k, 2, 1] * d2
-            z = R[k, 0, 2] * d0 + R[k, 1, 2] * d1 + R[k, 2, 2] * d2
-            wi = _ramp(half_open - abs(y), soft)
-            if wi > 0.0:
-                wi *= _ramp(half_length - abs(z), soft) * _ramp(plane_tol - abs(x), soft)
-                sw += wi
-                sy += wi * y
-                sz += wi * z
-            for b in range(centres.shape[0]):
-                ex = abs(x - centres[b, 0]) - halves[b, 0]
-                ey = abs(y - centres[b, 1]) - halves[b, 1]
-                ez = abs(z - centres[b, 2]) - halves[b, 2]
-                inside = max(ex, max(ey, ez))
-                if inside < 0.0:
-                    sd = inside
-                else:
-                    ox, oy, oz = max(ex, 0.0), max(ey, 0.0), max(ez, 0.0)
-                    sd = math.sqrt(ox * ox + oy * oy + oz * oz)
-                best = min(best, sd)
-        weight[k] = sw
-        if sw > 0.0:
-            mean_y[k] = sy / sw
-            mean_z[k] = sz / sw
-        clearance[k] = best
+    for g in prange(groups):
+        spread = 0.0
+        for k in range(first[g], last[g]):
+            e0, e1, e2 = t[k, 0] - centre[g, 0], t[k, 1] - centre[g, 1], t[k, 2] - centre[g, 2]
+            spread = max(spread, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+        r2 = (reach + spread) ** 2
+        near = np.empty(n, dtype=np.int64)
+        count = 0
+        for i in range(n):
+            d0 = points[i, 0] - centre[g, 0]
+            d1 = points[i, 1] - centre[g, 1]
+            d2 = points[i, 2] - centre[g, 2]
+            if d0 * d0 + d1 * d1 + d2 * d2 <= r2:
+                near[count] = i
+                count += 1
+        for k in range(first[g], last[g]):
+            sy = 0.0
+            sz = 0.0
+            sw = 0.0
+            best = reach
+            for j in range(count):
+                i = near[j]
+                d0 = points[i, 0] - t[k, 0]
+                d1 = points[i, 1] - t[k, 1]
+                d2 = points[i, 2] - t[k, 2]
+                if d0 * d0 + d1 * d1 + d2 * d2 > reach2:
+                    continue
+                # q = R' (p - t)
+                x = R[k, 0, 0] * d0 + R[k, 1, 0] * d1 + R[k, 2, 0] * d2
+                y = R[k, 0, 1] * d0 + R[k, 1, 1] * d1 + R[k, 2, 1] * d2
+                z = R[k, 0, 2] * d0 + R[k, 1, 2] * d1 + R[k, 2, 2] * d2
+                wi = _ramp(half_open - abs(y), soft)
+                if wi > 0.0:
+                    wi *= _ramp(half_length - abs(z), soft) * _ramp(plane_tol - abs(x), soft)
+                    sw += wi
+                    sy += wi * y
+                    sz += wi * z
+                for b in range(centres.shape[0]):
+                    ex = abs(x - centres[b, 0]) - halves[b, 0]
+                    ey = abs(y - centres[b, 1]) - halves[b, 1]
+                    ez = abs(z - centres[b, 2]) - halves[b, 2]
+                    inside = max(ex, max(ey, ez))
+                    if inside < 0.0:
+                        sd = inside
+                    else:
+                        ox, oy, oz = max(ex, 0.0), max(ey, 0.0), max(ez, 0.0)
+                        sd = math.sqrt(ox * ox + oy * oy + oz * oz)
+                    best = min(best, sd)
+            weight[k] = sw
+            if sw > 0.0:
+                mean_y[k] = sy / sw
+                mean_z[k] = sz / sw
+            clearance[k] = best
     return weight, mean_y, mean_z, clearance
 
 
@@ -252,10 +289,24 @@ def evaluate(
     centres, halves = gripper.boxes()
     tol = gripper.finger_thickness if options.plane_tolerance is None else options.plane_tolerance
     reach = gripper.reach + max(tol, 0.0)
-    weight, mean_y, mean_z, clearance = _in_gripper_and_clearance(
-        model.points if points is None else points,
-        R,
-        position,
+    # group the poses by position (the grid's orientations share one), rounded to 1 mm so
+    # that a gradient's steps share one too
+    _, group = np.unique(np.round(position, 3), axis=0, return_inverse=True)
+    group = group.ravel()
+    order = np.argsort(group, kind="stable")
+    bounds = np.flatnonzero(np.diff(group[order])) + 1
+    first = np.concatenate([[0], bounds]).astype(np.int64)
+    last = np.concatenate([bounds, [len(order)]]).astype(np.int64)
+    centre = np.ascontiguousarray(position[order][first])
+    R_sorted = np.ascontiguousarray(R[order])
+    weight, mean_y, mean_z, clearance = np.empty((4, len(position)))
+    weight[order], mean_y[order], mean_z[order], clearance[order] = _in_gripper_and_clearance(
+        np.ascontiguousarray(model.points if points is None else points, dtype=np.float64),
+        centre,
+        first,
+        last,
+        R_sorted,
+        np.ascontiguousarray(position[order]),
         gripper.max_opening / 2,
         gripper.finger_length / 2,
         tol,

@@ -127,9 +127,15 @@ def _pose(x: FloatArray) -> SE3:
     return SE3.from_pos_quat(x[:3], q)
 
 
+class _OutOfEvaluations(Exception):
+    """The refinement used up ``GraspOptions.max_evaluations``."""
+
+
 class _Refinement:
     """One SLSQP refinement; caches the batch of each gradient so that the objective and the
-    clearance share it."""
+    clearance share it, and remembers the best feasible point it evaluated, which it returns
+    when SLSQP runs out of evaluations (its line search can thrash on this non-smooth
+    objective)."""
 
     def __init__(
         self,
@@ -147,6 +153,8 @@ class _Refinement:
         self._at: FloatArray | None = None
         self._value: Evaluation | None = None
         self.points = model.points
+        self.evaluations = 0
+        self.best: tuple[float, FloatArray] | None = None
 
     def near(self, x0: FloatArray) -> None:
         """Keep only the samples the gripper can reach from within the bounds around ``x0``."""
@@ -157,6 +165,10 @@ class _Refinement:
 
     def _eval(self, X: FloatArray, soft: bool = True) -> Evaluation:
         model = self.args[0]
+        if soft:
+            self.evaluations += 1
+            if self.evaluations > self.args[3].max_evaluations:
+                raise _OutOfEvaluations
         return evaluate(
             X[:, :3], X[:, 3:], *self.args, points=self.points, soft=model.spacing if soft else 0.0
         )
@@ -168,6 +180,9 @@ class _Refinement:
     def value(self, x: FloatArray) -> Evaluation:
         if self._at is None or not np.array_equal(x, self._at):
             self._at, self._value = x.copy(), self._eval(x[None])
+            psi, feasible = float(self._value.psi[0]), self._value.clearance[0] >= self.margin
+            if feasible and (self.best is None or psi < self.best[0]):
+                self.best = (psi, x.copy())
         assert self._value is not None
         return self._value
 
@@ -183,6 +198,7 @@ class _Refinement:
 
     def run(self, x0: FloatArray) -> FloatArray:
         self.near(x0)
+        self.evaluations, self.best = 0, None
         opt = self.args[3]
         bounds = [(v - opt.position_bound, v + opt.position_bound) for v in x0[:3]]
         qb = opt.quaternion_bound
@@ -200,15 +216,19 @@ class _Refinement:
             },
         ]
         slsqp_options: Any = {"maxiter": opt.max_iterations, "ftol": opt.tolerance}
-        res = _minimize(
-            lambda x: float(self.value(x).psi[0]),
-            x0,
-            jac=lambda x: self.gradients(x)[0],
-            method="SLSQP",
-            bounds=bounds,
-            constraints=constraints,
-            options=slsqp_options,
-        )
+        try:
+            res = _minimize(
+                lambda x: float(self.value(x).psi[0]),
+                x0,
+                jac=lambda x: self.gradients(x)[0],
+                method="SLSQP",
+                bounds=bounds,
+                constraints=constraints,
+                options=slsqp_options,
+            )
+        except _OutOfEvaluations:
+            log.debug("SLSQP: out of evaluations, the best feasible point seen")
+            return x0 if self.best is None else self.best[1]
         log.debug("SLSQP: %s, %d iterations, %d evaluations", res.message, res.nit, res.nfev)
         return np.asarray(res.x, dtype=np.float64)
 
