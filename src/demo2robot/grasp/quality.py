@@ -109,8 +109,15 @@ class GraspOptions:
                 raise ValueError(f"{key} must be positive, got {value}")
         if self.R < 0 or self.grid_margin < 0:
             raise ValueError("R and grid_margin must not be negative")
-        if self.starts < 1 or self.max_orientations < 1 or self.max_iterations < 0:
-            raise ValueError("starts and max_orientations must be at least 1")
+        counts = {
+            "starts": self.starts,
+            "max_orientations": self.max_orientations,
+            "max_iterations": self.max_iterations,
+            "max_evaluations": self.max_evaluations,
+        }
+        for key, value in counts.items():
+            if value < 1:
+                raise ValueError(f"{key} must be at least 1, got {value}")
 
 
 @njit(cache=True)
