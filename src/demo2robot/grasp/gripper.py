@@ -89,6 +89,23 @@ class GripperSpec:
         )
         return centres, np.array([finger, finger, palm])
 
+    def record(self) -> dict[str, Any]:
+        """The spec as the tables of its TOML file (what :func:`parse_gripper` reads)."""
+        out: dict[str, Any] = {
+            "name": self.name,
+            "max_opening": self.max_opening,
+            "finger_length": self.finger_length,
+            "finger_width": self.finger_width,
+            "finger_thickness": self.finger_thickness,
+            "palm": {"size": list(self.palm_size)},
+        }
+        if self.tcp_in_flange is not None:
+            out["tcp_in_flange"] = {
+                "position": self.tcp_in_flange.translation[0].tolist(),
+                "quaternion_xyzw": self.tcp_in_flange.quat_xyzw[0].tolist(),
+            }
+        return out
+
     @property
     def reach(self) -> float:
         """Radius of a sphere about the TCP that holds the whole gripper."""
