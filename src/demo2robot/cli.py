@@ -6,6 +6,7 @@ Known bad input ends a command with one line on stderr and exit code 2 (see ``DE
 from __future__ import annotations
 
 import functools
+import json
 import logging
 from collections.abc import Callable
 from importlib import resources
@@ -293,6 +294,83 @@ def sample_grasps_cmd(
         records = [grasp_record(grasps[i]) for i in range(len(grasps))]
         write_grasp_json(tmp[0], {"gripper": spec.name, "grasps": records})
     typer.echo(f"{len(grasps)} grasps; wrote {out}")
+
+
+@app.command("learn")
+@_guard
+def learn_cmd(
+    demos: Annotated[
+        list[Path], typer.Argument(metavar="DEMO...", help="Raw demonstration folders.")
+    ],
+    mesh: Annotated[Path, typer.Option(help="Object mesh in the object's tracked frame.")],
+    out: Annotated[Path, typer.Option("--output", "-o", help="Model file to write (JSON).")],
+    gripper: GripperOption = "pr2",
+    plot: Annotated[Path | None, typer.Option(help="Also write this figure (PNG).")] = None,
+) -> None:
+    """Learn a motion model from raw demonstrations (correct, adapt the grasp, retarget, fit).
+
+    Each DEMO folder holds hand.tum and object.tum; all show the same task with the same
+    object. Writes MODEL (JSON), all or nothing.
+    """
+    from rich.progress import Progress
+
+    from demo2robot.grasp import load_gripper, load_object
+    from demo2robot.io.outputs import atomic_files
+    from demo2robot.motion import model_record
+    from demo2robot.pipeline import learn
+
+    spec = load_gripper(gripper)
+    model = load_object(mesh)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("correcting demonstrations", total=len(demos))
+        learned = learn(
+            demos, model, spec, progress=lambda i, folder: bar.update(task, completed=i + 1)
+        )
+    outputs = [out] if plot is None else [out, plot]
+    with atomic_files(*outputs) as tmp:
+        tmp[0].write_text(json.dumps(model_record(learned.model), indent=1) + "\n")
+        if plot is not None:
+            from demo2robot.plots import learn_figure
+
+            fig = learn_figure(model.points, learned, f"{model.name}: {len(demos)} demonstrations")
+            fig.savefig(tmp[1], dpi=120, format="png")
+    segments = learned.model.segments
+    seg = ", ".join(f"{s.label} {s.duration:.2f} s ({len(s.priors)} Gaussians)" for s in segments)
+    took = ", ".join(f"{k} {v:.2f} s" for k, v in learned.seconds.items())
+    typer.echo(f"{len(demos)} demonstrations; segments {seg}; {took}; wrote {out}")
+
+
+@app.command("generate")
+@_guard
+def generate_cmd(
+    model_path: Annotated[Path, typer.Argument(metavar="MODEL", help="A model from `learn`.")],
+    object_pose: Annotated[
+        tuple[float, float, float, float, float, float, float],
+        typer.Option(help="The object's pose before manipulation: X Y Z QX QY QZ QW."),
+    ],
+    out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")],
+    rate: Annotated[float, typer.Option(help="Poses per second.")] = 30.0,
+) -> None:
+    """Generate the robot's TCP trajectory for an object standing at OBJECT_POSE.
+
+    Writes OUT/tcp.tum (TCP poses in the world frame) and OUT/segments.csv
+    (timestamp,segment,gripper with open/closed).
+    """
+    from demo2robot.io.outputs import atomic_directory, write_robot_trajectory
+    from demo2robot.motion import load_model
+    from demo2robot.se3 import SE3
+
+    if not (np.isfinite(rate) and rate > 0):
+        raise InputError(f"--rate must be positive, got {rate}")
+    values = np.asarray(object_pose, dtype=np.float64)
+    if not np.all(np.isfinite(values)) or np.linalg.norm(values[3:]) < 1e-9:
+        raise InputError("--object-pose needs a finite position and a non-zero quaternion")
+    model = load_model(model_path)
+    pose = SE3.from_pos_quat(values[:3], values[3:] / np.linalg.norm(values[3:]))
+    traj = model.generate(pose, rate)
+    with atomic_directory(out) as tmp:
+        write_robot_trajectory(tmp, traj.timestamps, traj.tcp, traj.labels, traj.gripper_closed)
+    typer.echo(f"{len(traj)} poses over {traj.timestamps[-1]:.2f} s; wrote {out}")
 
 
 def main() -> None:

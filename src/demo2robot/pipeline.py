@@ -1,9 +1,11 @@
-"""The chain of steps that exists so far, composed: load, time-match, segment, correct; and
-the demonstrated grasps of corrected demonstrations for grasp adaption."""
+"""The chain of steps composed: load, time-match, segment, correct (one demonstration); the
+demonstrated grasps of corrected demonstrations; and :func:`learn`, raw demonstrations to a
+motion model (correct, adapt the grasp, retarget, fit)."""
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,8 +14,11 @@ from typing import Any
 from demo2robot.align import match
 from demo2robot.correct import CorrectionResult, CorrectOptions, correct
 from demo2robot.errors import InputError
+from demo2robot.grasp import GraspOptions, GraspResult, GripperSpec, ObjectModel
 from demo2robot.io import read_corrected, read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
+from demo2robot.motion import MotionModel, MotionOptions, fit_motion_model, object_frame
+from demo2robot.retarget import RobotTrajectory, retarget
 from demo2robot.se3 import SE3
 from demo2robot.segment import Segmentation, SegmentOptions, segment
 from demo2robot.trajectory import Trajectory
@@ -141,3 +146,85 @@ def load_demonstrated_grasps(folders: Sequence[str | Path]) -> SE3:
     if not parts:
         raise InputError("no demonstration folder given")
     return SE3.concatenate(parts)
+
+
+@dataclass(frozen=True, eq=False)
+class LearnedTask:
+    """Everything :func:`learn` produced.
+
+    Attributes
+    ----------
+    model : MotionModel
+    demonstrations : list of CorrectedDemonstration
+    grasp : GraspResult
+        The adapted grasp ``x_g*`` and how it was found.
+    robot : list of RobotTrajectory
+        Each demonstration retargeted with ``x_g*``.
+    object_frames : list of SE3
+        ``T_world_object`` of each demonstration at the start of its manipulation.
+    seconds : dict of str to float
+        Wall time per stage: ``correct``, ``adapt``, ``retarget``, ``fit``.
+    """
+
+    model: MotionModel
+    demonstrations: list[CorrectedDemonstration]
+    grasp: GraspResult
+    robot: list[RobotTrajectory]
+    object_frames: list[SE3]
+    seconds: dict[str, float]
+
+
+def learn(
+    folders: Sequence[str | Path],
+    mesh: str | Path | ObjectModel,
+    gripper: str | Path | GripperSpec = "pr2",
+    options: PipelineOptions | None = None,
+    grasp_options: GraspOptions | None = None,
+    motion_options: MotionOptions | None = None,
+    progress: Callable[[int, Path], None] | None = None,
+) -> LearnedTask:
+    """The whole chain: correct each raw demonstration (``hand.tum``, ``object.tum`` in each
+    folder), adapt the grasp to the gripper on all of them, retarget, fit the motion model.
+
+    ``progress`` is called with the index and folder of each demonstration once corrected.
+
+    Raises
+    ------
+    InputError
+        Bad folders, files, mesh or gripper spec; an infeasible grasp; demonstrations whose
+        segments do not match.
+    """
+    from demo2robot.grasp import adapt_grasp, demonstrated_grasps, load_gripper, load_object
+
+    if not folders:
+        raise InputError("no demonstration folder given")
+    clock = time.perf_counter()
+    seconds: dict[str, float] = {}
+    demos = []
+    for i, folder in enumerate(folders):
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise InputError("not a demonstration folder (hand.tum, object.tum)", folder)
+        demos.append(correct_files(folder / "hand.tum", folder / "object.tum", options))
+        if progress is not None:
+            progress(i, folder)
+    now = time.perf_counter()
+    seconds["correct"], clock = now - clock, now
+    model = mesh if isinstance(mesh, ObjectModel) else load_object(mesh)
+    spec = gripper if isinstance(gripper, GripperSpec) else load_gripper(gripper)
+    labels = [list(d.segmentation.labels) for d in demos]
+    pairs = list(zip(demos, labels, strict=True))
+    X_G = SE3.concatenate([demonstrated_grasps(d.result.hand, d.result.obj, g) for d, g in pairs])
+    grasp = adapt_grasp(X_G, model, spec, grasp_options)
+    now = time.perf_counter()
+    seconds["adapt"], clock = now - clock, now
+    robot = [retarget(d.result.hand, d.result.obj, lab, grasp.grasp) for d, lab in pairs]
+    frames = [object_frame(d.result.obj.poses, lab) for d, lab in pairs]
+    now = time.perf_counter()
+    seconds["retarget"], clock = now - clock, now
+    try:
+        motion = fit_motion_model(robot, frames, grasp.grasp, spec.record(), motion_options)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    seconds["fit"] = time.perf_counter() - clock
+    return LearnedTask(motion, demos, grasp, robot, frames, seconds)

@@ -14,6 +14,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from demo2robot.pipeline import LearnedTask
+
 _AXES = "xyz"
 
 
@@ -246,6 +248,38 @@ def grasp_figure(
     handles, labels = fig.axes[0].get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
     fig.legend(unique.values(), unique.keys(), loc="outside lower center", ncols=5, fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def learn_figure(points: np.ndarray, learned: LearnedTask, title: str = "") -> Figure:
+    """Fig. 6 of the paper: gripper paths with (green) and without (red, the hand itself) grasp
+    adaption beside the object, in each demonstration's object frame at the start of its
+    manipulation; top (x-y) and side (x-z) views."""
+    frames = learned.object_frames
+    adapted = [f.inv() @ r.tcp for f, r in zip(frames, learned.robot, strict=True)]
+    unadapted = [
+        f.inv() @ d.result.hand.poses for f, d in zip(frames, learned.demonstrations, strict=True)
+    ]
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 5), layout="constrained")
+    for k, ((a, b), name) in enumerate((((0, 1), "top view"), ((0, 2), "side view"))):
+        ax = fig.add_subplot(1, 2, k + 1)
+        ax.plot(points[:, a], points[:, b], ".", ms=1, color="tab:blue", alpha=0.15, label="object")
+        for i, (good, bad) in enumerate(zip(adapted, unadapted, strict=True)):
+            for path, color, label in (
+                (good, "tab:green", "with grasp adaption"),
+                (bad, "tab:red", "without (the hand)"),
+            ):
+                p = path.translation
+                ax.plot(p[:, a], p[:, b], "-", lw=1, color=color, label=label if i == 0 else None)
+        ax.set_xlabel(f"{_AXES[a]} (m)")
+        ax.set_ylabel(f"{_AXES[b]} (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(name)
+    fig.axes[0].legend(fontsize=8, loc="best")
     if title:
         fig.suptitle(title)
     return fig

@@ -6,7 +6,7 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -173,3 +173,15 @@ def read_grasps_json(path: str | Path) -> SE3:
     position = np.array([p for p, _ in poses])
     quat = np.array([q for _, q in poses])
     return SE3.from_pos_quat(position, quat / np.linalg.norm(quat, axis=1, keepdims=True))
+
+
+def write_robot_trajectory(
+    folder: Path, timestamps: np.ndarray, tcp: SE3, labels: Sequence[str], closed: np.ndarray
+) -> None:
+    """Write ``tcp.tum`` (``T_world_tcp``) and ``segments.csv``
+    (``timestamp,segment,gripper`` with ``open`` or ``closed``) into ``folder``."""
+    write_tum(folder / "tcp.tum", Trajectory.from_poses(timestamps, tcp), "TCP in the world frame")
+    with open(folder / "segments.csv", "w", newline="") as fh:
+        fh.write("timestamp,segment,gripper\n")
+        for t, label, c in zip(timestamps, labels, closed, strict=True):
+            fh.write(f"{t:.9f},{label},{'closed' if c else 'open'}\n")
