@@ -412,6 +412,8 @@ def load_model(path: str | Path) -> MotionModel:
         text = path.read_text()
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror}", path) from None
+    except UnicodeDecodeError:
+        raise InputError("not valid JSON: not a text file", path) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

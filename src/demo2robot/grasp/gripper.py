@@ -197,7 +197,10 @@ def load_gripper(name_or_path: str | Path = DEFAULT_GRIPPER) -> GripperSpec:
         if not path.is_file():
             known = ", ".join(presets())
             raise InputError(f"no such gripper preset or file (presets: {known})", path)
-        text = path.read_text()
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read the spec: {exc}", path) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

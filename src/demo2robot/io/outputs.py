@@ -164,6 +164,8 @@ def read_grasps_json(path: str | Path) -> SE3:
         data = json.loads(path.read_text())
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror}", path) from None
+    except UnicodeDecodeError:
+        raise InputError("not valid JSON: not a text file", path) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
     items = data.get("grasps") if isinstance(data, dict) else data

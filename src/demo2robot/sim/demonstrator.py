@@ -395,6 +395,11 @@ _SAMPLERS: dict[str, Callable[[np.random.Generator], Geometry]] = {
     "drawer": _sample_drawer,
     "box": _sample_box,
 }
+_GEOMETRY_OF_TASK: dict[str, type] = {
+    "door": DoorGeometry,
+    "drawer": DrawerGeometry,
+    "box": BoxGeometry,
+}
 
 
 # -- options and results ------------------------------------------------------------------------
@@ -666,15 +671,22 @@ def _random_unit(rng: np.random.Generator) -> FloatArray:
     return _unit(rng.normal(size=3))
 
 
+#: the marker's axes in the frame its offset and roll are drawn in: z turned to point from the
+#: back of the hand into the palm, towards the handle, as a gripper's approach axis does
+_MARKER_AXES = SE3(Rotation.from_euler("x", np.pi).as_matrix()[None], np.zeros((1, 3)))
+
+
 def _sample_grasp(rng: np.random.Generator, handle: SE3) -> SE3:
-    """``T_object_hand``: the marker on the back of a hand holding the handle."""
+    """``T_object_hand``: the marker on the back of a hand holding the handle, its z axis
+    pointing into the palm (the hand's approach direction), its y roughly across the
+    handle."""
     tilt_axis = np.array([*_unit(rng.normal(size=2)), 0.0])
     tilt = Rotation.from_rotvec(tilt_axis * np.deg2rad(rng.uniform(0.0, 25.0))).as_matrix()
     offset = tilt[:, 2] * rng.uniform(0.05, 0.08)  # away from the handle, in the handle frame
     roll = np.deg2rad(rng.uniform(20.0, 70.0)) * rng.choice([-1.0, 1.0])
     angles = [roll, rng.uniform(-0.35, 0.35), rng.uniform(-0.35, 0.35)]
     R = Rotation.from_euler("ZXY", angles).as_matrix()
-    return handle @ SE3(R, offset)
+    return handle @ SE3(R, offset) @ _MARKER_AXES
 
 
 def _sample_rest(rng: np.random.Generator, at: SE3, outward: FloatArray) -> SE3:
@@ -804,6 +816,7 @@ def simulate(
     *,
     tracker: TrackerOptions | None = None,
     hand_gap_in_manipulation: float | None = None,
+    geometry: Geometry | None = None,
 ) -> Demonstration:
     """Simulate one demonstration of a task and how the trackers see it.
 
@@ -818,6 +831,9 @@ def simulate(
     hand_gap_in_manipulation : float, optional
         If given, the hand stream misses this many seconds centred in the manipulation segment
         (in addition to the random gaps, which never overlap it).
+    geometry : DoorGeometry, DrawerGeometry or BoxGeometry, optional
+        The scene to demonstrate in, instead of one drawn from ``seed``: several
+        demonstrations of one object (the seed still draws the motion, grasp and tracker).
 
     Returns
     -------
@@ -845,7 +861,10 @@ def simulate(
         rng_gaps,
     ) = np.random.default_rng(seed).spawn(10)
 
-    geometry = _SAMPLERS[task](rng_geometry)
+    if geometry is None:
+        geometry = _SAMPLERS[task](rng_geometry)
+    elif not isinstance(geometry, _GEOMETRY_OF_TASK[task]):
+        raise ValueError(f"a {task} needs a {_GEOMETRY_OF_TASK[task].__name__}")
     motion = _sample_motion(rng_motion, geometry)
     b = motion.phases
     manipulation = float(b[4] - b[3])

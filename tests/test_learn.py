@@ -1,0 +1,124 @@
+"""The whole chain on the simulated demonstrator: learn a door and a drawer from three raw
+demonstrations each, generate for the object standing elsewhere, compare with the truth."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from typer.testing import CliRunner
+
+from demo2robot.cli import app
+from demo2robot.grasp import collides, load_gripper, object_from_mesh
+from demo2robot.io import read_trajectory
+from demo2robot.pipeline import learn
+from demo2robot.se3 import SE3
+from demo2robot.sim import simulate, write_demonstration
+from demo2robot.sim.meshes import object_mesh
+
+RATE = 30.0
+#: where the object stands for generation, relative to where it was demonstrated
+MOVE = SE3.from_pos_quat([0.15, -0.2, 0.05], Rotation.from_euler("z", 25, degrees=True).as_quat())
+
+
+def demonstrations(task, folder, seeds=(0, 1, 2)):
+    geometry = simulate(task, seeds[0]).geometry
+    dirs = []
+    for seed in seeds:
+        d = folder / f"{task}{seed}"
+        d.mkdir()
+        write_demonstration(simulate(task, seed, geometry=geometry), d)
+        dirs.append(d)
+    return geometry, dirs
+
+
+def generated(task, tmp_path):
+    geometry, dirs = demonstrations(task, tmp_path)
+    model = object_from_mesh(object_mesh(geometry))
+    learned = learn(dirs, model, "pr2")
+    moved = MOVE @ geometry.pose_at([0.0])
+    traj = learned.model.generate(moved, RATE)
+    m = np.asarray(traj.labels) == "manipulation"
+    return geometry, model, learned, traj, m
+
+
+def common_checks(model, learned, traj, m):
+    assert traj.gripper_closed[m].all() and not traj.gripper_closed[~m].any()
+    steps = np.linalg.norm(np.diff(traj.tcp.translation, axis=0), axis=1)
+    inside = np.flatnonzero(m)
+    assert steps[inside[0] - 1 : inside[-1] + 1].max() < 0.03
+    assert not collides(model, load_gripper("pr2"), learned.grasp.grasp)
+    assert learned.grasp.object_in_gripper
+
+
+def test_door_learnt_and_opened_elsewhere(tmp_path):
+    g, model, learned, traj, m = generated("door", tmp_path)
+    common_checks(model, learned, traj, m)
+    foot = MOVE.act(np.asarray(g.hinge_position))[0]
+    axis = MOVE.rotation[0] @ np.asarray(g.hinge_axis)
+    p = traj.tcp.translation[m] - foot
+    radial = p - np.outer(p @ axis, axis)
+    # the true arc: the grasp point's circle about the hinge (hinge at x = -width/2 in the panel)
+    grasp = learned.grasp.grasp.translation[0]
+    radius = np.hypot(grasp[0] + 0.5 * g.width, grasp[1])
+    assert np.abs(np.linalg.norm(radial, axis=1) - radius).max() < 0.01
+    e1 = radial[0] / np.linalg.norm(radial[0])
+    e2 = np.cross(axis, e1)
+    angle = np.unwrap(np.arctan2(radial @ e2, radial @ e1))
+    assert abs((angle[-1] - angle[0]) - g.opening_angle) < 0.1 * g.opening_angle
+
+
+def test_drawer_learnt_and_pulled_elsewhere(tmp_path):
+    g, model, learned, traj, m = generated("drawer", tmp_path)
+    common_checks(model, learned, traj, m)
+    direction = MOVE.rotation[0] @ np.asarray(g.pull_direction)
+    p = traj.tcp.translation[m] - traj.tcp.translation[m][0]
+    along = p @ direction
+    assert np.linalg.norm(p - np.outer(along, direction), axis=1).max() < 0.01  # a straight line
+    assert abs((along[-1] - along[0]) - g.pull_length) < 0.1 * g.pull_length
+
+
+@pytest.mark.parametrize("with_plot", [True])
+def test_learn_and_generate_on_the_command_line(tmp_path, with_plot):
+    geometry, dirs = demonstrations("drawer", tmp_path, seeds=(3, 4))
+    mesh = tmp_path / "drawer.stl"
+    object_mesh(geometry).export(mesh)
+    model, fig = tmp_path / "drawer.json", tmp_path / "drawer.png"
+    runner = CliRunner()
+    args = ["learn", *dirs, "--mesh", mesh, "-o", model] + (["--plot", fig] if with_plot else [])
+    r = runner.invoke(app, [str(a) for a in args])
+    assert r.exit_code == 0, r.output
+    assert fig.read_bytes()[:4] == b"\x89PNG"
+    pose = MOVE @ geometry.pose_at([0.0])
+    out = tmp_path / "out"
+    values = [*pose.translation[0], *pose.quat_xyzw[0]]
+    r = runner.invoke(
+        app,
+        [
+            "generate",
+            str(model),
+            "--object-pose",
+            *map(str, values),
+            "--rate",
+            "20",
+            "-o",
+            str(out),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    tcp = read_trajectory(out / "tcp.tum")
+    lines = (out / "segments.csv").read_text().splitlines()
+    assert lines[0] == "timestamp,segment,gripper"
+    rows = [line.split(",") for line in lines[1:]]
+    assert len(rows) == len(tcp)
+    assert {r[2] for r in rows if r[1] == "manipulation"} == {"closed"}
+    assert {r[2] for r in rows if r[1] != "manipulation"} == {"open"}
+    assert np.allclose(np.diff(tcp.timestamps), 1 / 20, atol=2e-3)
+    # a bad pose or model exits 2 with one line and writes nothing
+    bad = runner.invoke(
+        app, ["generate", str(model), "--object-pose", *["0"] * 7, "-o", str(tmp_path / "x")]
+    )
+    assert bad.exit_code == 2 and "non-zero quaternion" in bad.output
+    assert not (tmp_path / "x").exists()
+    bad = runner.invoke(
+        app, ["generate", str(mesh), "--object-pose", *map(str, values), "-o", str(tmp_path / "y")]
+    )
+    assert bad.exit_code == 2 and "not valid JSON" in bad.output
