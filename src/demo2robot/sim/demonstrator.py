@@ -705,7 +705,9 @@ def _sample_bulge(rng: np.random.Generator, a: SE3, b: SE3) -> FloatArray:
     return np.asarray(side * rng.uniform(0.01, 0.05), dtype=np.float64)
 
 
-def _sample_motion(rng: np.random.Generator, geometry: Geometry) -> _Motion:
+def _sample_motion(
+    rng: np.random.Generator, geometry: Geometry, duration: float | None = None
+) -> _Motion:
     durations = np.array(
         [
             rng.uniform(0.2, 0.5),  # still at rest
@@ -717,6 +719,8 @@ def _sample_motion(rng: np.random.Generator, geometry: Geometry) -> _Motion:
             rng.uniform(0.2, 0.5),  # still at rest
         ]
     )
+    if duration is not None:  # a slower or faster demonstrator: every phase in proportion
+        durations = durations * (duration / durations.sum())
     phases = np.concatenate([[0.0], np.cumsum(durations)])
     handle = geometry.handle_frame()
     grasp = _sample_grasp(rng, handle)
@@ -817,6 +821,7 @@ def simulate(
     tracker: TrackerOptions | None = None,
     hand_gap_in_manipulation: float | None = None,
     geometry: Geometry | None = None,
+    duration: float | None = None,
 ) -> Demonstration:
     """Simulate one demonstration of a task and how the trackers see it.
 
@@ -834,6 +839,9 @@ def simulate(
     geometry : DoorGeometry, DrawerGeometry or BoxGeometry, optional
         The scene to demonstrate in, instead of one drawn from ``seed``: several
         demonstrations of one object (the seed still draws the motion, grasp and tracker).
+    duration : float, optional
+        Total length of the demonstration, seconds (at least 2): the drawn phases are scaled
+        in proportion. By default they add up to 4.8-8.9 s.
 
     Returns
     -------
@@ -865,7 +873,9 @@ def simulate(
         geometry = _SAMPLERS[task](rng_geometry)
     elif not isinstance(geometry, _GEOMETRY_OF_TASK[task]):
         raise ValueError(f"a {task} needs a {_GEOMETRY_OF_TASK[task].__name__}")
-    motion = _sample_motion(rng_motion, geometry)
+    if duration is not None and not (math.isfinite(duration) and duration >= 2.0):
+        raise ValueError(f"duration must be at least 2 s, got {duration!r}")
+    motion = _sample_motion(rng_motion, geometry, duration)
     b = motion.phases
     manipulation = float(b[4] - b[3])
 
