@@ -136,6 +136,11 @@ def test_demo_and_simulate(tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "demo" / "correction.png").stat().st_size > 10_000
     assert "segment labels agree" in r.stdout
+    # the bundled example goes on to learn the door and open it elsewhere
+    for name in ("model.json", "learn.png", "door.stl", "generated/tcp.tum"):
+        assert (tmp_path / "demo" / name).is_file(), name
+    assert len(list((tmp_path / "demo" / "demonstrations").iterdir())) == 3
+    assert "collision free True" in r.stdout and "off the true arc by" in r.stdout
     r = invoke("simulate", "box", "-o", tmp_path / "box", "--seed", "3", "--hand-gap", "1.0")
     assert r.exit_code == 0, r.output
     r = invoke("demo", "-o", tmp_path / "demo2", "--folder", tmp_path / "box")
@@ -144,7 +149,19 @@ def test_demo_and_simulate(tmp_path):
     assert r.exit_code == 2 and "unknown task" in r.stderr and not (tmp_path / "w").exists()
 
 
-@pytest.mark.parametrize("command", [[], ["correct"], ["demo"], ["simulate"]])
+@pytest.mark.parametrize(
+    "command",
+    [
+        [],
+        ["correct"],
+        ["demo"],
+        ["simulate"],
+        ["adapt-grasp"],
+        ["sample-grasps"],
+        ["learn"],
+        ["generate"],
+    ],
+)
 def test_help(command):
     r = runner.invoke(app, [*command, "--help"])
     assert r.exit_code == 0 and "Usage" in r.stdout

@@ -7,6 +7,7 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from demo2robot.cli import app
+from demo2robot.evaluation import door_arc_check
 from demo2robot.grasp import collides, load_gripper, object_from_mesh
 from demo2robot.io import read_trajectory
 from demo2robot.pipeline import learn
@@ -52,18 +53,10 @@ def common_checks(model, learned, traj, m):
 def test_door_learnt_and_opened_elsewhere(tmp_path):
     g, model, learned, traj, m = generated("door", tmp_path)
     common_checks(model, learned, traj, m)
-    foot = MOVE.act(np.asarray(g.hinge_position))[0]
-    axis = MOVE.rotation[0] @ np.asarray(g.hinge_axis)
-    p = traj.tcp.translation[m] - foot
-    radial = p - np.outer(p @ axis, axis)
-    # the true arc: the grasp point's circle about the hinge (hinge at x = -width/2 in the panel)
-    grasp = learned.grasp.grasp.translation[0]
-    radius = np.hypot(grasp[0] + 0.5 * g.width, grasp[1])
-    assert np.abs(np.linalg.norm(radial, axis=1) - radius).max() < 0.01
-    e1 = radial[0] / np.linalg.norm(radial[0])
-    e2 = np.cross(axis, e1)
-    angle = np.unwrap(np.arctan2(radial @ e2, radial @ e1))
-    assert abs((angle[-1] - angle[0]) - g.opening_angle) < 0.1 * g.opening_angle
+    arc = door_arc_check(g, MOVE, traj.tcp, traj.labels, learned.grasp.grasp)
+    assert arc.radius_error < 0.01  # on the grasp point's circle about the moved hinge
+    assert abs(arc.sweep - arc.opening) < 0.1 * arc.opening
+    assert arc.max_step < 0.03
 
 
 def test_drawer_learnt_and_pulled_elsewhere(tmp_path):

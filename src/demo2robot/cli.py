@@ -9,7 +9,6 @@ import functools
 import json
 import logging
 from collections.abc import Callable
-from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -18,6 +17,7 @@ import typer
 
 from demo2robot.correct import CorrectOptions
 from demo2robot.errors import InputError
+from demo2robot.example import example_folder
 from demo2robot.pipeline import (
     CorrectedDemonstration,
     PipelineOptions,
@@ -145,11 +145,6 @@ def _write_figure(
     fig.savefig(folder / "correction.png", dpi=120)
 
 
-def example_folder() -> Path:
-    """The bundled example demonstration (a simulated door, with ground truth)."""
-    return Path(str(resources.files("demo2robot") / "data" / "example_door"))
-
-
 @app.command("demo")
 @_guard
 def demo_cmd(
@@ -161,22 +156,50 @@ def demo_cmd(
         typer.Option(help="A demonstration folder (hand.tum, object.tum); default: bundled."),
     ] = None,
 ) -> None:
-    """Run the whole chain on a demonstration folder (default: the bundled door example).
+    """Run the whole chain on the bundled door example, or correct a demonstration folder.
 
     Writes the outputs of `correct` and correction.png; with ground truth beside the input
     (truth_hand.tum, truth_object.tum, as `simulate` writes them) it also reports the errors.
+    On the bundled example it goes on: two more demonstrations of the same door are simulated,
+    all three learnt (model.json, learn.png; demonstrations/ and door.stl to rerun `learn`),
+    and the model generated for the door moved and turned (generated/), compared with the
+    door's true arc.
     """
     from demo2robot.evaluation import compare_to_truth, read_truth
+    from demo2robot.example import ExampleRun, learn_example
 
     src = folder or example_folder()
     demo = correct_files(src / "hand.tum", src / "object.tum")
     truth = read_truth(src)
     delta_p = SegmentOptions().delta_p
     truth_pair = (truth.hand, truth.obj) if truth is not None else None
-    writer = functools.partial(_write_figure, demo, delta_p, truth_pair)
-    _report(demo, write_outputs(demo, out, [writer]))
+    writers: list[Callable[[Path], None]] = [
+        functools.partial(_write_figure, demo, delta_p, truth_pair)
+    ]
+    runs: list[ExampleRun] = []
+    if folder is None:
+
+        def chain(tmp: Path) -> None:
+            from demo2robot.grasp import load_object
+            from demo2robot.plots import learn_figure
+
+            runs.append(learn_example(tmp))
+            points = load_object(tmp / "door.stl").points
+            fig = learn_figure(points, runs[0].learned, "door: 3 demonstrations")
+            fig.savefig(tmp / "learn.png", dpi=120)
+
+        writers.append(chain)
+    _report(demo, write_outputs(demo, out, writers))
     if truth is not None:
         typer.echo(compare_to_truth(demo, truth).format())
+    for run in runs:
+        g = run.learned.grasp
+        typer.echo(
+            f"grasp adaption: psi {g.psi:.4f}, in gripper {g.object_in_gripper}, collision free "
+            f"{g.collision_free} ({g.seconds:.2f} s); learnt "
+            + ", ".join(f"{s.label} {s.duration:.2f} s" for s in run.learned.model.segments)
+        )
+        typer.echo(run.arc.format())
 
 
 @app.command("simulate")

@@ -1,8 +1,10 @@
-"""Comparing a corrected demonstration with ground truth (simulated demonstrations)."""
+"""Comparing results with ground truth (simulated demonstrations): a corrected demonstration,
+a generated door opening."""
 
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +16,7 @@ from demo2robot.io import read_trajectory
 from demo2robot.pipeline import CorrectedDemonstration
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.segment import LABELS, MANIPULATION, Segmentation, runs
+from demo2robot.sim.demonstrator import DoorGeometry
 from demo2robot.trajectory import Trajectory
 
 
@@ -150,4 +153,59 @@ def compare_to_truth(demo: CorrectedDemonstration, truth: GroundTruth) -> TruthC
         label_agreement=float(np.mean(truth.labels_at(t) == seg.labels)),
         start_error=float(t[first.start] - true_manip[0][0]),
         end_error=float(t[first.stop - 1] - true_manip[0][1]),
+    )
+
+
+@dataclass(frozen=True)
+class ArcCheck:
+    """How a generated door opening compares with the door's true arc.
+
+    Attributes
+    ----------
+    radius_error : float
+        Largest deviation of the manipulation's TCP from the circle of the grasp point about
+        the hinge axis, metres.
+    sweep, opening : float
+        Angle the TCP swept about the hinge, and the angle the door was demonstrated to open,
+        radians.
+    max_step : float
+        Largest distance between consecutive TCP poses into, through and out of the
+        manipulation, metres.
+    """
+
+    radius_error: float
+    sweep: float
+    opening: float
+    max_step: float
+
+    def format(self) -> str:
+        return (
+            f"generated door opening: off the true arc by {self.radius_error * 1e3:.1f} mm at "
+            f"most, swept {np.degrees(self.sweep):.1f} deg (demonstrated "
+            f"{np.degrees(self.opening):.1f}), largest step {self.max_step * 1e3:.1f} mm"
+        )
+
+
+def door_arc_check(
+    geometry: DoorGeometry, placement: SE3, tcp: SE3, labels: Sequence[str], grasp: SE3
+) -> ArcCheck:
+    """Compare generated TCP poses with the arc of a door moved by ``placement`` (applied to
+    the demonstrated scene's world frame), for the grasp ``grasp = T_door_tcp``."""
+    m = np.asarray(labels) == MANIPULATION
+    foot = placement.act(np.asarray(geometry.hinge_position))[0]
+    axis = placement.rotation[0] @ np.asarray(geometry.hinge_axis)
+    p = tcp.translation[m] - foot
+    radial = p - np.outer(p @ axis, axis)
+    g = grasp.translation[0]  # the hinge runs along x = -width / 2, y = 0 of the panel frame
+    radius = float(np.hypot(g[0] + 0.5 * geometry.width, g[1]))
+    e1 = radial[0] / np.linalg.norm(radial[0])
+    e2 = np.cross(axis, e1)
+    angle = np.unwrap(np.arctan2(radial @ e2, radial @ e1))
+    inside = np.flatnonzero(m)
+    steps = np.linalg.norm(np.diff(tcp.translation, axis=0), axis=1)
+    return ArcCheck(
+        radius_error=float(np.abs(np.linalg.norm(radial, axis=1) - radius).max()),
+        sweep=float(angle[-1] - angle[0]),
+        opening=float(geometry.opening_angle),
+        max_step=float(steps[max(inside[0] - 1, 0) : inside[-1] + 1].max()),
     )
