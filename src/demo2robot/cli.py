@@ -230,6 +230,8 @@ def simulate_cmd(
 GripperOption = Annotated[
     str, typer.Option("--gripper", help="A preset (pr2, panda) or a gripper spec TOML file.")
 ]
+MeshOption = Annotated[Path, typer.Option(help="Object mesh in the object's tracked frame.")]
+PlotOption = Annotated[Path | None, typer.Option(help="Also write this figure (PNG).")]
 
 
 @app.command("adapt-grasp")
@@ -238,7 +240,7 @@ def adapt_grasp_cmd(
     folders: Annotated[
         list[Path], typer.Argument(metavar="DIR...", help="Outputs of `correct`, one object.")
     ],
-    mesh: Annotated[Path, typer.Option(help="Object mesh in the object's tracked frame.")],
+    mesh: MeshOption,
     out: Annotated[Path, typer.Option("--output", "-o", help="GRASP.json to write.")],
     gripper: GripperOption = "pr2",
     w: Annotated[float, typer.Option("-w", help="Grasp quality against closeness (eq. 9).")] = 0.5,
@@ -248,7 +250,7 @@ def adapt_grasp_cmd(
         Path | None,
         typer.Option(help="Grasps from a planner (JSON); quality = distance to the closest."),
     ] = None,
-    plot: Annotated[Path | None, typer.Option(help="Also write this figure (PNG).")] = None,
+    plot: PlotOption = None,
 ) -> None:
     """Adapt the demonstrated grasp to the robot's gripper (paper §V-A).
 
@@ -325,10 +327,10 @@ def learn_cmd(
     demos: Annotated[
         list[Path], typer.Argument(metavar="DEMO...", help="Raw demonstration folders.")
     ],
-    mesh: Annotated[Path, typer.Option(help="Object mesh in the object's tracked frame.")],
+    mesh: MeshOption,
     out: Annotated[Path, typer.Option("--output", "-o", help="Model file to write (JSON).")],
     gripper: GripperOption = "pr2",
-    plot: Annotated[Path | None, typer.Option(help="Also write this figure (PNG).")] = None,
+    plot: PlotOption = None,
 ) -> None:
     """Learn a motion model from raw demonstrations (correct, adapt the grasp, retarget, fit).
 
