@@ -179,7 +179,13 @@ def _segment_spans(labels: Sequence[str]) -> list[tuple[str, int, int]]:
 
 def _fit_k(X: FloatArray, k: int, options: MotionOptions) -> GMM:
     """A k-component mixture fitted to standardised features, mapped back to ``X``'s units."""
-    mu, sd = X.mean(axis=0), X.std(axis=0) + 1e-12  # a still dimension keeps a unit scale
+    # one scale per kind of feature (time, position, rotation), floored at what counts as
+    # still: scaling each dimension by its own spread would blow a near-constant one's noise
+    # up to the size of the motion, and EM would model the noise
+    mu, spread = X.mean(axis=0), X.std(axis=0)
+    position = max(float(np.linalg.norm(spread[1:4])), 0.01)
+    rotation = max(float(np.linalg.norm(spread[4:7])), 0.05)
+    sd = np.array([max(float(spread[0]), 1e-3), *[position] * 3, *[rotation] * 3])
     gmm = GMM(k, random_state=options.random_state).from_samples(
         (X - mu) / sd, n_iter=options.n_iter, init_params="kmeans++"
     )
@@ -189,9 +195,11 @@ def _fit_k(X: FloatArray, k: int, options: MotionOptions) -> GMM:
 
 
 def _regression_error(gmm: GMM, s: FloatArray, mean: FloatArray) -> tuple[float, float]:
-    """Largest position and rotation-tangent error of the GMR mean against ``mean`` at ``s``."""
-    err = np.abs(gmm.predict(np.array([0]), s[:, None]) - mean)
-    return float(err[:, :3].max()), float(err[:, 3:].max())
+    """Largest position and rotation-tangent distance of the GMR mean from ``mean`` at ``s``."""
+    err = gmm.predict(np.array([0]), s[:, None]) - mean
+    return float(np.linalg.norm(err[:, :3], axis=1).max()), float(
+        np.linalg.norm(err[:, 3:], axis=1).max()
+    )
 
 
 def _fit_mixture(X: FloatArray, s: FloatArray, options: MotionOptions) -> GMM:
