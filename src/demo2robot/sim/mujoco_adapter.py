@@ -1,0 +1,75 @@
+"""Every MuJoCo convention in one place.
+
+MuJoCo stores quaternions as ``(w, x, y, z)``; demo2robot as ``(x, y, z, w)`` (DESIGN.md).
+MJCF angles are degrees unless the compiler says otherwise: every scene this package writes
+says ``angle="radian"``. Nothing outside this module converts a quaternion for MuJoCo or reads
+MuJoCo's arrays directly.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from demo2robot.se3 import SE3
+
+FloatArray = NDArray[np.float64]
+
+#: the compiler line of every scene: radians, limits from ranges
+COMPILER = '<compiler angle="radian" autolimits="true"/>'
+
+
+def xyzw_to_wxyz(q: ArrayLike) -> FloatArray:
+    """``(x, y, z, w)`` -> MuJoCo's ``(w, x, y, z)``, shape (..., 4)."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
+
+
+def wxyz_to_xyzw(q: ArrayLike) -> FloatArray:
+    """MuJoCo's ``(w, x, y, z)`` -> ``(x, y, z, w)``, shape (..., 4)."""
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def mjcf_pose(pose: SE3) -> str:
+    """``pos="..." quat="..."`` attributes of an MJCF element for a pose (length 1)."""
+    p = " ".join(f"{v:.9g}" for v in pose.translation[0])
+    q = " ".join(f"{v:.9g}" for v in xyzw_to_wxyz(pose.quat_xyzw[0]))
+    return f'pos="{p}" quat="{q}"'
+
+
+def body_pose(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> SE3:
+    """World pose of a body (after ``mj_forward`` or a step), length 1."""
+    b = data.body(name)
+    return SE3.from_pos_quat(np.array(b.xpos), wxyz_to_xyzw(np.array(b.xquat)))
+
+
+def set_mocap(model: mujoco.MjModel, data: mujoco.MjData, name: str, pose: SE3) -> None:
+    """Move a mocap body to a pose (length 1)."""
+    i = model.body(name).mocapid[0]
+    data.mocap_pos[i] = pose.translation[0]
+    data.mocap_quat[i] = xyzw_to_wxyz(pose.quat_xyzw[0])
+
+
+def set_free_joint(model: mujoco.MjModel, data: mujoco.MjData, joint: str, pose: SE3) -> None:
+    """Place a free joint's body at a pose, at rest."""
+    j = model.joint(joint)
+    a, v = j.qposadr[0], j.dofadr[0]
+    data.qpos[a : a + 3] = pose.translation[0]
+    data.qpos[a + 3 : a + 7] = xyzw_to_wxyz(pose.quat_xyzw[0])
+    data.qvel[v : v + 6] = 0.0
+
+
+def joint_position(data: mujoco.MjData, name: str) -> float:
+    """A hinge's angle or a slide's displacement."""
+    return float(data.joint(name).qpos[0])
+
+
+def contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:
+    """The names of the geoms in contact, per contact (a geom without a name gives ``""``)."""
+    out = []
+    for c in data.contact[: data.ncon]:
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or "" for g in c.geom]
+        out.append((names[0], names[1]))
+    return out

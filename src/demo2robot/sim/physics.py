@@ -1,0 +1,303 @@
+"""MuJoCo scenes of the simulated tasks and a robot that executes TCP trajectories in them.
+
+The robot is a free-floating parallel gripper with the geometry of a gripper spec (fingers and
+palm as in ``DESIGN.md``), welded with finite stiffness to a mocap body that follows the
+commanded TCP poses: a stand-in for an impedance-controlled arm. Its fingers are coupled (one
+equality, one force-limited position actuator), as a real parallel gripper's are. The objects
+hang on their articulation (a door on a damped hinge, a drawer on a damped slide) with
+friction, so that a motion that fights the constraint meets resistance.
+
+All MuJoCo conventions live in :mod:`demo2robot.sim.mujoco_adapter`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from demo2robot.grasp.gripper import GripperSpec
+from demo2robot.retarget import RobotTrajectory
+from demo2robot.se3 import SE3, interpolate
+from demo2robot.sim import mujoco_adapter as mj
+from demo2robot.sim.demonstrator import DoorGeometry, DrawerGeometry, Geometry
+from demo2robot.sim.meshes import BAR_RADIUS, POST_SIZE
+
+FloatArray = NDArray[np.float64]
+
+#: physics time step, seconds
+TIMESTEP = 0.002
+#: geoms whose names start so are the gripper's; those starting with ``handle`` may be touched
+#: before the grasp closes, every other contact of the gripper before then is a collision
+GRIPPER, GRASPABLE = "gripper_", "handle"
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A task's MJCF scene and what the executor needs to read from it.
+
+    Attributes
+    ----------
+    xml : str
+    joint : str
+        The object's articulation (hinge or slide).
+    body : str
+        The object's body.
+    body_to_object : SE3
+        ``T_body_object``: the tracked object frame in the body's frame.
+    demonstrated_travel : float
+        How far the demonstrator moved the articulation (radians or metres).
+    """
+
+    xml: str
+    joint: str
+    body: str
+    body_to_object: SE3
+    demonstrated_travel: float
+
+
+def _box(name: str, half: FloatArray, pos: FloatArray, extra: str = "") -> str:
+    h = " ".join(f"{v:.6g}" for v in half)
+    p = " ".join(f"{v:.6g}" for v in pos)
+    return f'<geom name="{name}" type="box" size="{h}" pos="{p}" {extra}/>'
+
+
+def _bar(name: str, a: FloatArray, b: FloatArray) -> str:
+    ends = " ".join(f"{v:.6g}" for v in (*a, *b))
+    return (
+        f'<geom name="{name}" type="capsule" size="{BAR_RADIUS}" fromto="{ends}" '
+        'friction="1.2 0.005 0.0001"/>'
+    )
+
+
+def _handle(
+    centre: FloatArray, along: FloatArray, out: FloatArray, length: float, standoff: float
+) -> str:
+    """The bar on two posts of :func:`demo2robot.sim.meshes.object_mesh`, as MJCF geoms."""
+    half = 0.5 * length * along
+    parts = [_bar("handle_bar", centre - half, centre + half)]
+    for k, end in enumerate((-1.0, 1.0)):
+        size = np.full(3, POST_SIZE / 2)
+        size[int(np.argmax(np.abs(out)))] = standoff / 2
+        at = centre + end * (0.5 * length - POST_SIZE) * along - 0.5 * standoff * out
+        parts.append(_box(f"handle_post{k}", size, at))
+    return "\n".join(parts)
+
+
+def _gripper(spec: GripperSpec, start: SE3) -> tuple[str, str, str]:
+    """The gripper's bodies, its equalities and its actuator."""
+    o, t, w, length = (
+        spec.max_opening / 2,
+        spec.finger_thickness,
+        spec.finger_width,
+        spec.finger_length,
+    )
+    palm = np.asarray(spec.palm_size) / 2
+    finger = np.array([w / 2, t / 2, length / 2])
+    pad = 'friction="1.5 0.005 0.0001" condim="4" mass="0.05"'
+    bodies = f"""
+    <body name="target" mocap="true" {mj.mjcf_pose(start)}/>
+    <body name="gripper" {mj.mjcf_pose(start)} gravcomp="1">
+      <freejoint name="gripper_free"/>
+      <inertial pos="0 0 {-length / 2 - palm[2]:.6g}" mass="1.0" diaginertia="0.004 0.004 0.004"/>
+      {_box("gripper_palm", palm, np.array([0.0, 0.0, -length / 2 - palm[2]]))}
+      <body name="finger_left" gravcomp="1">
+        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 {o - 0.002:.6g}"
+               damping="5" solreflimit="0.002 1"/>
+        {_box("gripper_finger_left", finger, np.array([0.0, o + t / 2, 0.0]), pad)}
+      </body>
+      <body name="finger_right" gravcomp="1">
+        <joint name="finger_right" type="slide" axis="0 1 0" range="0 {o - 0.002:.6g}"
+               damping="5" solreflimit="0.002 1"/>
+        {_box("gripper_finger_right", finger, np.array([0.0, -o - t / 2, 0.0]), pad)}
+      </body>
+    </body>"""
+    equality = """
+    <weld body1="target" body2="gripper" relpose="0 0 0 1 0 0 0" solref="0.02 1"/>
+    <joint joint1="finger_left" joint2="finger_right" polycoef="0 1 0 0 0" solref="0.005 1"/>"""
+    # one actuator on the fingers' mean opening: it pushes both, the equality keeps them equal
+    actuator = f"""
+    <position name="grip" tendon="grip" kp="1500" forcerange="-40 40" ctrlrange="0 {o:.6g}"/>"""
+    return bodies, equality, actuator
+
+
+_TENDON = """
+  <tendon>
+    <fixed name="grip">
+      <joint joint="finger_left" coef="0.5"/>
+      <joint joint="finger_right" coef="0.5"/>
+    </fixed>
+  </tendon>"""
+
+
+def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
+    """The MJCF scene of a door or drawer with the gripper at ``start`` (``T_world_tcp``)."""
+    if isinstance(geometry, DoorGeometry):
+        g = geometry
+        closed = SE3.from_pos_quat(np.asarray(g.hinge_position), np.asarray(g.closed_quat_xyzw))
+        centre = np.array([0.5 * g.width, 0.0, 0.5 * g.height])  # the panel frame, in the body
+        bar = np.array([g.handle_radius, g.handle_standoff, g.handle_height])
+        standoff = g.handle_standoff - 0.5 * g.thickness
+        geoms = "\n".join(
+            [
+                _box(
+                    "door_panel", np.array([g.width, g.thickness, g.height]) / 2, centre, 'mass="4"'
+                ),
+                _handle(
+                    bar,
+                    np.array([0.0, 0.0, 1.0]),
+                    np.array([0.0, 1.0, 0.0]),
+                    g.handle_length,
+                    standoff,
+                ),
+            ]
+        )
+        joint = (
+            '<joint name="hinge" type="hinge" axis="0 0 1" range="-0.05 2.0" damping="1.5" '
+            'frictionloss="0.4"/>'
+        )
+        body, offset, travel = closed, SE3.from_pos_quat(centre, [0, 0, 0, 1]), g.opening_angle
+        name = "hinge"
+    elif isinstance(geometry, DrawerGeometry):
+        d = geometry
+        body = SE3.from_pos_quat(np.asarray(d.closed_position), np.asarray(d.quat_xyzw))
+        bar = np.array([0.5 * d.depth + d.handle_standoff, 0.0, 0.0])
+        geoms = "\n".join(
+            [
+                _box(
+                    "drawer_body",
+                    np.array([d.depth, d.width, d.height]) / 2,
+                    np.zeros(3),
+                    'mass="3"',
+                ),
+                _handle(
+                    bar,
+                    np.array([0.0, 1.0, 0.0]),
+                    np.array([1.0, 0.0, 0.0]),
+                    d.handle_length,
+                    d.handle_standoff,
+                ),
+            ]
+        )
+        joint = (
+            '<joint name="slide" type="slide" axis="1 0 0" range="-0.01 0.6" damping="8" '
+            'frictionloss="2"/>'
+        )
+        offset, travel, name = SE3.identity(1), d.pull_length, "slide"
+    else:
+        raise TypeError(f"no physics scene for {type(geometry).__name__}")
+    bodies, equality, actuator = _gripper(gripper, start)
+    xml = f"""<mujoco model="demo2robot">
+  {mj.COMPILER}
+  <option timestep="{TIMESTEP}" gravity="0 0 -9.81"/>
+  <worldbody>
+    <body name="object" {mj.mjcf_pose(body)}>
+      {joint}
+      {geoms}
+    </body>
+    {bodies}
+  </worldbody>
+  {_TENDON}
+  <equality>{equality}
+  </equality>
+  <actuator>{actuator}
+  </actuator>
+</mujoco>"""
+    return Scene(xml, name, "object", offset, float(travel))
+
+
+@dataclass(frozen=True, eq=False)
+class Execution:
+    """What happened when the robot executed a trajectory.
+
+    Attributes
+    ----------
+    times : ndarray, shape (k,)
+    tcp : ndarray, shape (k, 3)
+        Executed TCP positions, one per physics step.
+    commanded : SE3
+        The commanded TCP path (with the dwells at the grasp and the release).
+    travel : float
+        How far the object's articulation moved (radians or metres).
+    collisions : list of (str, str)
+        Gripper contacts with anything but the handle before the grasp closed.
+    grasped : bool
+        Both fingers touched the handle while closed.
+    """
+
+    times: FloatArray
+    tcp: FloatArray
+    commanded: SE3
+    travel: float
+    collisions: list[tuple[str, str]] = field(default_factory=list)
+    grasped: bool = False
+
+
+def _with_dwells(traj: RobotTrajectory, dwell: float) -> tuple[FloatArray, SE3, NDArray[np.bool_]]:
+    """The commanded schedule: the trajectory from time 0, held still for ``dwell`` seconds
+    wherever the gripper closes or opens (it does so at the last pose before the change)."""
+    t = np.asarray(traj.timestamps, dtype=np.float64) - traj.timestamps[0]
+    closed = np.asarray(traj.gripper_closed, dtype=bool)
+    times: list[float] = []
+    index: list[int] = []
+    states: list[bool] = []
+    shift = 0.0
+    for i in range(len(t)):
+        if i and closed[i] != closed[i - 1]:
+            for extra in (1e-6, dwell):  # the new state from just after the old pose, held
+                times.append(t[i - 1] + shift + extra)
+                index.append(i - 1)
+                states.append(bool(closed[i]))
+            shift += dwell
+        times.append(t[i] + shift)
+        index.append(i)
+        states.append(bool(closed[i]))
+    return np.asarray(times), traj.tcp[np.asarray(index)], np.asarray(states)
+
+
+def execute(
+    scene: Scene,
+    traj: RobotTrajectory,
+    gripper: GripperSpec,
+    dwell: float = 0.4,
+    settle: float = 0.5,
+) -> Execution:
+    """Run the gripper along ``traj`` in the scene: follow the TCP poses in time, close at the
+    grasp and open before the retreat (each after a ``dwell`` at rest), then ``settle``."""
+    model = mujoco.MjModel.from_xml_string(scene.xml)
+    data = mujoco.MjData(model)
+    times, poses, closed = _with_dwells(traj, dwell)
+    mj.set_free_joint(model, data, "gripper_free", poses[0])
+    mj.set_mocap(model, data, "target", poses[0])
+    mujoco.mj_forward(model, data)
+    start = mj.joint_position(data, scene.joint)
+    steps = int(np.ceil((times[-1] + settle) / TIMESTEP))
+    executed = np.empty((steps, 3))
+    stamps = np.arange(steps, dtype=np.float64) * TIMESTEP
+    collisions: list[tuple[str, str]] = []
+    grasped = False
+    close = gripper.max_opening / 2
+    for k in range(steps):
+        t = min(stamps[k], times[-1])
+        i = int(np.searchsorted(times, t, side="right")) - 1
+        mj.set_mocap(model, data, "target", interpolate(times, poses, [t]))
+        data.ctrl[0] = close if closed[i] else 0.0
+        mujoco.mj_step(model, data)
+        executed[k] = data.body("gripper").xpos
+        touching = mj.contacts(model, data)
+        if not closed[i] and not grasped:
+            for a, b in touching:
+                ours, other = (a, b) if a.startswith(GRIPPER) else (b, a)
+                if ours.startswith(GRIPPER) and not other.startswith((GRIPPER, GRASPABLE)):
+                    collisions.append((ours, other))
+        if closed[i]:
+            fingers = {
+                (a if a.startswith(GRIPPER) else b)
+                for a, b in touching
+                if GRASPABLE in (a[:6], b[:6])
+            }
+            grasped |= {"gripper_finger_left", "gripper_finger_right"} <= fingers
+    travel = mj.joint_position(data, scene.joint) - start
+    return Execution(stamps, executed, poses, travel, collisions, grasped)
