@@ -10,7 +10,7 @@ from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.sim import mujoco_adapter as mj
 from demo2robot.sim import simulate
-from demo2robot.sim.physics import build_scene, execute
+from demo2robot.sim.physics import build_scene, execute, path_distance, succeeded
 
 GRIPPER = load_gripper("pr2")
 RATE = 60.0
@@ -68,9 +68,13 @@ def test_scene_loads_and_steps_with_the_gripper_at_rest(task):
 def test_scripted_grasp_moves_the_object_its_whole_way(task):
     g, grasp = handle_grasp(task)
     traj = scripted(g, grasp)
-    result = execute(build_scene(g, GRIPPER, traj.tcp[0]), traj, GRIPPER)
+    scene = build_scene(g, GRIPPER, traj.tcp[0])
+    result = execute(scene, traj, GRIPPER)
     assert result.grasped and not result.collisions
-    assert result.travel >= 0.8 * build_scene(g, GRIPPER, traj.tcp[0]).demonstrated_travel
+    assert result.travel >= 0.8 * scene.demonstrated_travel
+    assert succeeded(result, scene)
+    # the welded gripper follows the commanded path within a centimetre
+    assert path_distance(result.tcp, result.commanded.translation).mean() < 0.01
 
 
 def test_bumping_the_door_is_a_collision():
@@ -89,3 +93,12 @@ def test_quaternion_conventions_round_trip():
     q = np.array([0.1, -0.2, 0.3, 0.9])
     np.testing.assert_array_equal(mj.wxyz_to_xyzw(mj.xyzw_to_wxyz(q)), q)
     assert mj.xyzw_to_wxyz(q)[0] == 0.9
+
+
+def test_path_distance_is_the_distance_to_the_nearest_point_of_the_path():
+    path = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 1.0, 0]])
+    points = np.array([[0.5, 0.005, 0], [1.2, 0.5, 0], [-0.1, 0, 0], [1.0, 1.0, 0.3]])
+    np.testing.assert_allclose(path_distance(points, path), [0.005, 0.2, 0.1, 0.3], atol=1e-12)
+    # a follower that lags behind the commanded pose along the path has no error
+    dense = np.column_stack([np.linspace(0, 1, 50), np.zeros(50), np.zeros(50)])
+    assert path_distance(dense[:-5], dense).max() < 1e-12

@@ -301,3 +301,30 @@ def execute(
             grasped |= {"gripper_finger_left", "gripper_finger_right"} <= fingers
     travel = mj.joint_position(data, scene.joint) - start
     return Execution(stamps, executed, poses, travel, collisions, grasped)
+
+
+def path_distance(points: FloatArray, path: FloatArray) -> FloatArray:
+    """Distance of each point (k, 3) to the nearest point of a polyline (m, 3), shape (k,):
+    the execution error of the paper's Fig. 7, which a lagging follower does not inflate."""
+    a, b = path[:-1], path[1:]
+    if len(a) == 0:
+        return np.asarray(np.linalg.norm(points - path[0], axis=1), dtype=np.float64)
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    out = np.empty(len(points))
+    for lo in range(0, len(points), 512):  # bounded memory: 512 points x segments at a time
+        p = points[lo : lo + 512, None, :]
+        s = np.clip(np.einsum("kij,ij->ki", p - a, ab) / length2, 0.0, 1.0)
+        nearest = a + s[:, :, None] * ab
+        out[lo : lo + 512] = np.linalg.norm(p - nearest, axis=2).min(axis=1)
+    return out
+
+
+def succeeded(execution: Execution, scene: Scene, fraction: float = 0.8) -> bool:
+    """The paper's success: grasped, no collision before the grasp, and at least ``fraction``
+    of the demonstrated opening."""
+    return (
+        execution.grasped
+        and not execution.collisions
+        and execution.travel >= fraction * scene.demonstrated_travel
+    )
