@@ -398,6 +398,43 @@ def generate_cmd(
     typer.echo(f"{len(traj)} poses over {traj.timestamps[-1]:.2f} s; wrote {out}")
 
 
+@app.command("experiment")
+@_guard
+def experiment_cmd(
+    out: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
+    quick: Annotated[bool, typer.Option(help="Two demonstrations, one execution each.")] = False,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+) -> None:
+    """Re-run the paper's experiments in MuJoCo physics (so far: door and drawer).
+
+    Writes REPORT/results.json and REPORT/README.md, all or nothing.
+    """
+    import time
+
+    from rich.progress import Progress
+
+    from demo2robot.experiments import ExperimentOptions, report_markdown, run_experiments
+    from demo2robot.io.outputs import atomic_directory
+
+    options = (
+        ExperimentOptions(demonstrations=2, executions=1, seed=seed)
+        if quick
+        else ExperimentOptions(seed=seed)
+    )
+    t0 = time.perf_counter()
+    with Progress(transient=True) as bar:
+        task = bar.add_task("experiments", total=None)
+        results = run_experiments(
+            options=options, progress=lambda what: bar.update(task, description=what)
+        )
+    results["seconds"] = time.perf_counter() - t0
+    with atomic_directory(out) as tmp:
+        (tmp / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+        (tmp / "README.md").write_text(report_markdown(results))
+    typer.echo(report_markdown(results))
+    typer.echo(f"wrote {out}")
+
+
 def main() -> None:
     """Console entry point."""
     app(prog_name="demo2robot")

@@ -164,6 +164,8 @@ class LearnedTask:
         ``T_world_object`` of each demonstration at the start of its manipulation.
     seconds : dict of str to float
         Wall time per stage: ``correct``, ``adapt``, ``retarget``, ``fit``.
+    demonstrated : SE3
+        The demonstrated grasps ``X_G`` the grasp was adapted from.
     """
 
     model: MotionModel
@@ -172,6 +174,7 @@ class LearnedTask:
     robot: list[RobotTrajectory]
     object_frames: list[SE3]
     seconds: dict[str, float]
+    demonstrated: SE3 | None = None
 
 
 def learn(
@@ -182,11 +185,18 @@ def learn(
     grasp_options: GraspOptions | None = None,
     motion_options: MotionOptions | None = None,
     progress: Callable[[int, Path], None] | None = None,
+    corrected: bool = True,
+    adapted: bool = True,
+    grasp: SE3 | None = None,
 ) -> LearnedTask:
     """The whole chain: correct each raw demonstration (``hand.tum``, ``object.tum`` in each
     folder), adapt the grasp to the gripper on all of them, retarget, fit the motion model.
 
     ``progress`` is called with the index and folder of each demonstration once corrected.
+    The paper's baselines leave steps out: ``corrected=False`` learns from the time-matched,
+    interpolated trajectories instead of the corrected ones; ``adapted=False`` uses the mean
+    demonstrated hand pose as the grasp (the gripper goes where the hand went); ``grasp``
+    imposes a grasp ``T_object_tcp`` (a fixed hand-to-gripper offset, Table I).
 
     Raises
     ------
@@ -194,7 +204,14 @@ def learn(
         Bad folders, files, mesh or gripper spec; an infeasible grasp; demonstrations whose
         segments do not match.
     """
-    from demo2robot.grasp import adapt_grasp, demonstrated_grasps, load_gripper, load_object
+    from demo2robot.correct.problem import mean_pose
+    from demo2robot.grasp import (
+        adapt_grasp,
+        demonstrated_grasps,
+        load_gripper,
+        load_object,
+        score_grasp,
+    )
 
     if not folders:
         raise InputError("no demonstration folder given")
@@ -213,18 +230,24 @@ def learn(
     model = mesh if isinstance(mesh, ObjectModel) else load_object(mesh)
     spec = gripper if isinstance(gripper, GripperSpec) else load_gripper(gripper)
     labels = [list(d.segmentation.labels) for d in demos]
-    pairs = list(zip(demos, labels, strict=True))
-    X_G = SE3.concatenate([demonstrated_grasps(d.result.hand, d.result.obj, g) for d, g in pairs])
-    grasp = adapt_grasp(X_G, model, spec, grasp_options)
+    tracks = [(d.result.hand, d.result.obj) if corrected else (d.hand, d.obj) for d in demos]
+    pairs = list(zip(tracks, labels, strict=True))
+    X_G = SE3.concatenate([demonstrated_grasps(h, o, g) for (h, o), g in pairs])
+    if grasp is not None:
+        chosen = score_grasp(grasp, X_G, model, spec, grasp_options)
+    elif adapted:
+        chosen = adapt_grasp(X_G, model, spec, grasp_options)
+    else:
+        chosen = score_grasp(mean_pose(X_G), X_G, model, spec, grasp_options)
     now = time.perf_counter()
     seconds["adapt"], clock = now - clock, now
-    robot = [retarget(d.result.hand, d.result.obj, lab, grasp.grasp) for d, lab in pairs]
-    frames = [object_frame(d.result.obj.poses, lab) for d, lab in pairs]
+    robot = [retarget(h, o, lab, chosen.grasp) for (h, o), lab in pairs]
+    frames = [object_frame(o.poses, lab) for (_, o), lab in pairs]
     now = time.perf_counter()
     seconds["retarget"], clock = now - clock, now
     try:
-        motion = fit_motion_model(robot, frames, grasp.grasp, spec.record(), motion_options)
+        motion = fit_motion_model(robot, frames, chosen.grasp, spec.record(), motion_options)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     seconds["fit"] = time.perf_counter() - clock
-    return LearnedTask(motion, demos, grasp, robot, frames, seconds)
+    return LearnedTask(motion, demos, chosen, robot, frames, seconds, X_G)

@@ -10,7 +10,7 @@ from demo2robot.grasp.quality import (
     demonstrated_grasps,
     evaluate,
 )
-from demo2robot.grasp.search import GraspResult, InfeasibleGrasp, adapt_grasp
+from demo2robot.grasp.search import GraspResult, InfeasibleGrasp, adapt_grasp, score_grasp
 
 __all__ = [
     "DEFAULT_GRIPPER",
@@ -29,4 +29,5 @@ __all__ = [
     "object_from_mesh",
     "presets",
     "sample_antipodal",
+    "score_grasp",
 ]

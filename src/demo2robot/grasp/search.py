@@ -328,3 +328,26 @@ def adapt_grasp(
         result.seconds,
     )
     return result
+
+
+def score_grasp(
+    grasp: SE3,
+    demonstrated: SE3,
+    model: ObjectModel,
+    gripper: GripperSpec,
+    options: GraspOptions | None = None,
+) -> GraspResult:
+    """A given grasp (``T_object_tcp``, length 1) scored like :func:`adapt_grasp`'s result,
+    without any search: the baseline of a fixed or demonstrated grasp."""
+    opt = options or GraspOptions()
+    t0 = time.perf_counter()
+    ev = evaluate(grasp.translation, grasp.quat_xyzw, model, gripper, demonstrated, opt)
+    return GraspResult(
+        grasp=grasp,
+        psi=float(ev.psi[0]),
+        d_g=float(ev.d_g[0]),
+        d_d=float(ev.d_d[0]),
+        object_in_gripper=bool(ev.in_gripper[0]),
+        collision_free=not collides(model, gripper, grasp),
+        seconds=time.perf_counter() - t0,
+    )

@@ -10,6 +10,7 @@ from demo2robot.sim.demonstrator import (
     Gap,
     Geometry,
     TrackerOptions,
+    moved,
     simulate,
     write_demonstration,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "Gap",
     "Geometry",
     "TrackerOptions",
+    "moved",
     "simulate",
     "write_demonstration",
 ]

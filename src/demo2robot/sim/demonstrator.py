@@ -19,6 +19,7 @@ changing the tracker options leaves the true motion of a seed unchanged.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -330,6 +331,28 @@ class BoxGeometry:
 
 #: Any task geometry.
 Geometry = DoorGeometry | DrawerGeometry | BoxGeometry
+
+
+def moved(geometry: Geometry, placement: SE3) -> Geometry:
+    """The scene with its object moved by ``placement`` (a motion of the world frame, length 1):
+    the door's hinge, the drawer's closed pose, or the box's start pose."""
+    R = placement.rotation[0]
+    if isinstance(geometry, DoorGeometry):
+        closed = R @ Rotation.from_quat(geometry.closed_quat_xyzw).as_matrix()
+        return dataclasses.replace(
+            geometry,
+            hinge_position=_vec(placement.act(np.asarray(geometry.hinge_position))[0]),
+            hinge_axis=_vec(R @ np.asarray(geometry.hinge_axis)),
+            closed_quat_xyzw=_quat(closed),
+        )
+    if isinstance(geometry, DrawerGeometry):
+        q = R @ Rotation.from_quat(geometry.quat_xyzw).as_matrix()
+        return dataclasses.replace(
+            geometry,
+            closed_position=_vec(placement.act(np.asarray(geometry.closed_position))[0]),
+            quat_xyzw=_quat(q),
+        )
+    raise TypeError(f"moving a {type(geometry).__name__} is not supported")
 
 
 def _sample_door(rng: np.random.Generator) -> DoorGeometry:
