@@ -1,5 +1,7 @@
 """Grasp adaption on objects with known answers: a box, a handle bar in front of a panel."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -115,9 +117,11 @@ def test_handle_grasp_closes_around_the_bar_clear_of_the_panel():
 
 def test_weight_moves_between_the_demonstration_and_grasp_quality(box):
     # a feasible but off-centre demonstration: the box's face is reached, 1 cm off to the side
-    # (the fingers, 9 cm apart, leave 1.5 cm of play on either side of the 6 cm box)
+    # (the fingers, 9 cm apart, leave 1.5 cm of play on either side of the 6 cm box); the
+    # gripper frame is the TCP here, so that w = 0 means "where the hand was"
     demo = demonstrations([-0.085, 0.01, 0.0], noise=0.001)
-    results = {w: adapt_grasp(demo, box, PR2, GraspOptions(w=w)) for w in (0.0, 0.5, 1.0)}
+    tcp_only = dataclasses.replace(PR2, tcp_in_flange=None)
+    results = {w: adapt_grasp(demo, box, tcp_only, GraspOptions(w=w)) for w in (0.0, 0.5, 1.0)}
     for r in results.values():
         assert r.collision_free
     d_d = [results[w].d_d for w in (0.0, 0.5, 1.0)]
@@ -288,3 +292,18 @@ def test_bad_meshes_say_what_is_wrong(tmp_path):
     trimesh.creation.box((0.1, 0.05, 0.2)).export(ok)
     model = load_object(ok)
     assert len(model.points) > 1000 and model.name == "box"
+
+
+def test_closeness_to_the_demonstrations_is_measured_at_the_flange(box):
+    """Eq. 5 compares the gripper's frame x with the hand, eq. 10 the TCP x · x^t with the
+    object: with a flange in the spec, d_d is the distance of the flange pose."""
+    from demo2robot.grasp.quality import demonstration_distance
+
+    demo = demonstrations([-0.2, 0.0, 0.0])
+    tcp = SE3.from_pos_quat([-0.12, 0.0, 0.0], APPROACH_X.as_quat())
+    flange = tcp @ PR2.tcp_in_flange.inv()
+    got = evaluate(tcp.translation, tcp.quat_xyzw, box, PR2, demo, GraspOptions()).d_d[0]
+    expected = demonstration_distance(flange.translation, flange.quat_xyzw, demo, 10.0)[0]
+    assert got == pytest.approx(expected, rel=1e-12)
+    # 8.25 cm behind the TCP along the approach: the flange sits nearer the hand at x = -0.2
+    assert flange.translation[0, 0] == pytest.approx(-0.12 - 0.0825)

@@ -4,7 +4,11 @@ A candidate grasp ``x = T_object_tcp`` is a position and a unit quaternion (xyzw
 pose:
 
 * ``d_d`` (eq. 5–7): the mean over the demonstrated grasps ``X_G`` of
-  ``|pos(x) - pos(x_G)| + beta (1 - <q, q_G>^2)``, the same for ``q`` and ``-q``;
+  ``|pos(x) - pos(x_G)| + beta (1 - <q, q_G>^2)``, the same for ``q`` and ``-q``. As in the
+  paper, ``x`` is the gripper's own frame and the TCP is ``x · x^t`` (eq. 10): here the flange
+  of the spec (``T_tcp_flange``), the TCP itself if the spec has none. A hand's tracked marker
+  sits on the back of the hand, as a gripper's wrist sits behind its palm; comparing the TCP
+  with it instead pulled grasps back until only the fingertips reached the object;
 * ``d_g`` (eq. 10) for the parallel gripper: the object is in the gripper when a surface sample,
   projected onto the plane of the finger tips and the TCP (the TCP's y-z plane), lies in the
   closing region and is within ``plane_tolerance`` of the plane; then ``d_g`` is the distance
@@ -272,6 +276,18 @@ def demonstration_distance(
     return out
 
 
+def _flange_poses(
+    position: FloatArray, R: FloatArray, gripper: GripperSpec
+) -> tuple[FloatArray, FloatArray]:
+    """Positions and unit quaternions of the gripper frame for TCP poses ``(position, R)``:
+    ``T_object_tcp · T_tcp_flange``, or the TCP itself when the spec has no flange."""
+    if gripper.tcp_in_flange is None:
+        return position, Rotation.from_matrix(R).as_quat()
+    back = gripper.tcp_in_flange.inv()
+    p = position + np.einsum("mij,j->mi", R, back.translation[0])
+    return p, Rotation.from_matrix(R @ back.rotation[0]).as_quat()
+
+
 def evaluate(
     position: FloatArray,
     quat_xyzw: FloatArray,
@@ -335,7 +351,9 @@ def evaluate(
             out = ~in_gripper
             nearest, _ = model.face_tree.query(position[out])
             d_g[out] = nearest + options.R
-    d_d = demonstration_distance(position, q, demonstrated, options.beta)
+    # eq. 10 scores the TCP, x · x^t; eq. 5 compares the gripper's own frame x with the hand:
+    # the frame the robot commands (the flange), where the spec gives one
+    d_d = demonstration_distance(*_flange_poses(position, R, gripper), demonstrated, options.beta)
     psi = options.w * d_g + (1.0 - options.w) * d_d
     return Evaluation(psi, d_g, d_d, in_gripper, clearance)
 
