@@ -195,7 +195,10 @@ def test_kernel_matches_a_plain_numpy_reference(box, offset, quat):
         R = Rotation.from_quat(quat).as_matrix()
         proj = ((box.points[inside] - position) @ R)[:, 1:].mean(axis=0)
         assert ev.d_g[0] == pytest.approx(np.linalg.norm(proj), abs=1e-12)
-    if clearance < PR2.reach:  # beyond the reach the kernel caps it
+    R = Rotation.from_quat(quat).as_matrix()
+    if box.inside(PR2.boxes()[0] @ R.T + position).any():  # a box wholly inside the solid
+        assert ev.clearance[0] < 0
+    elif clearance < PR2.reach:  # beyond the reach the kernel caps it
         assert ev.clearance[0] == pytest.approx(clearance, abs=1e-12)
 
 

@@ -304,16 +304,12 @@ def adapt_grasp(
                 best_x, best_psi = x, psi
     t_end = time.perf_counter()
     refine.points = model.points
-    final = refine.exact(best_x)
-    pose = _pose(best_x)
-    result = GraspResult(
-        grasp=pose,
-        psi=float(final.psi[0]),
-        d_g=float(final.d_g[0]),
-        d_d=float(final.d_d[0]),
-        object_in_gripper=bool(final.in_gripper[0]),
-        collision_free=not collides(model, gripper, pose),
-        seconds=t_end - t0,
+    result = _result(
+        _pose(best_x),
+        refine.exact(best_x),
+        model,
+        gripper,
+        t_end - t0,
         timings={"grid": t_grid - t0, "refine": t_end - t_grid},
         grid_poses=len(P),
         starts=SE3.from_pos_quat(np.array(starts)[:, :3], np.array(starts)[:, 3:]),
@@ -342,12 +338,25 @@ def score_grasp(
     opt = options or GraspOptions()
     t0 = time.perf_counter()
     ev = evaluate(grasp.translation, grasp.quat_xyzw, model, gripper, demonstrated, opt)
+    return _result(grasp, ev, model, gripper, time.perf_counter() - t0)
+
+
+def _result(
+    pose: SE3,
+    ev: Evaluation,
+    model: ObjectModel,
+    gripper: GripperSpec,
+    seconds: float,
+    **extra: Any,
+) -> GraspResult:
+    """A :class:`GraspResult` of a pose and its (one-pose) evaluation, checked exactly."""
     return GraspResult(
-        grasp=grasp,
+        grasp=pose,
         psi=float(ev.psi[0]),
         d_g=float(ev.d_g[0]),
         d_d=float(ev.d_d[0]),
         object_in_gripper=bool(ev.in_gripper[0]),
-        collision_free=not collides(model, gripper, grasp),
-        seconds=time.perf_counter() - t0,
+        collision_free=not collides(model, gripper, pose),
+        seconds=seconds,
+        **extra,
     )
