@@ -160,8 +160,27 @@ def test_demo_and_simulate(tmp_path):
         ["sample-grasps"],
         ["learn"],
         ["generate"],
+        ["demonstrate"],
+        ["experiment"],
     ],
 )
 def test_help(command):
     r = runner.invoke(app, [*command, "--help"])
     assert r.exit_code == 0 and "Usage" in r.stdout
+
+
+def test_demonstrate_writes_n_demonstrations_of_one_object(tmp_path):
+    out = tmp_path / "demos"
+    r = invoke("demonstrate", "--task", "drawer", "-n", 3, "--seed", 4, "-o", out)
+    assert r.exit_code == 0, r.output
+    folders = sorted(p for p in out.iterdir() if p.is_dir())
+    assert [p.name for p in folders] == ["drawer00", "drawer01", "drawer02"]
+    assert (out / "drawer.stl").is_file()
+    # deterministic, and the same object in all: the truth of the object agrees at rest
+    again = tmp_path / "again"
+    invoke("demonstrate", "--task", "drawer", "-n", 3, "--seed", 4, "-o", again)
+    assert (folders[1] / "hand.tum").read_bytes() == (again / "drawer01" / "hand.tum").read_bytes()
+    starts = [read_trajectory(p / "truth_object.tum").positions[0] for p in folders]
+    np.testing.assert_allclose(starts[0], starts[1], atol=1e-12)
+    bad = invoke("demonstrate", "--task", "window", "-o", tmp_path / "w")
+    assert bad.exit_code == 2 and not (tmp_path / "w").exists()

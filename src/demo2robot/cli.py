@@ -398,6 +398,34 @@ def generate_cmd(
     typer.echo(f"{len(traj)} poses over {traj.timestamps[-1]:.2f} s; wrote {out}")
 
 
+@app.command("demonstrate")
+@_guard
+def demonstrate_cmd(
+    task: Annotated[str, typer.Option("--task", help="door, drawer or box.")],
+    out: Annotated[Path, typer.Option("--output", "-o", help="Folder of demonstrations.")],
+    count: Annotated[int, typer.Option("-n", help="How many demonstrations.")] = 5,
+    seed: Annotated[int, typer.Option(help="Random seed of the first; the rest follow.")] = 0,
+) -> None:
+    """Write N simulated demonstrations of one object (the object of the first seed), each a
+    folder of raw tracker files with the truth beside them, plus the object's mesh."""
+    from demo2robot.io.outputs import atomic_directory
+    from demo2robot.sim import TASKS, simulate, write_demonstration
+    from demo2robot.sim.meshes import object_mesh
+
+    if task not in TASKS:
+        raise InputError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    if count < 1:
+        raise InputError(f"-n must be at least 1, got {count}")
+    geometry = simulate(task, seed).geometry
+    with atomic_directory(out) as tmp:
+        for k in range(count):
+            folder = tmp / f"{task}{k:02d}"
+            folder.mkdir()
+            write_demonstration(simulate(task, seed + k, geometry=geometry), folder)
+        object_mesh(geometry).export(tmp / f"{task}.stl")
+    typer.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
+
+
 @app.command("experiment")
 @_guard
 def experiment_cmd(
