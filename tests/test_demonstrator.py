@@ -97,7 +97,10 @@ def test_streams_are_valid_and_about_30_hz(task: str, seed: int) -> None:
     for traj in (demo.hand, demo.object):
         t = traj.timestamps
         assert np.all(np.diff(t) > 0)
-        assert 29.0 < 1.0 / np.median(np.diff(t)) < 31.0
+        # the rate over the intervals that are not occlusion gaps: their mean, in which the
+        # jitter telescopes away (a median of ~100 jittered intervals strays by a few per cent)
+        d = np.diff(t)
+        assert 29.5 < 1.0 / d[d < 1.5 / 30.0].mean() < 30.5  # 30 Hz * (1 +- rate_spread 0.01)
         assert np.all(traj.observed)
         np.testing.assert_allclose(np.linalg.norm(traj.quat_xyzw, axis=1), 1.0, atol=1e-12)
         # Both streams start and end observed, close to the demonstration's ends, inside the truth.

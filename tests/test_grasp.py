@@ -116,10 +116,11 @@ def test_handle_grasp_closes_around_the_bar_clear_of_the_panel():
 
 
 def test_weight_moves_between_the_demonstration_and_grasp_quality(box):
-    # a feasible but off-centre demonstration: the box's face is reached, 1 cm off to the side
-    # (the fingers, 9 cm apart, leave 1.5 cm of play on either side of the 6 cm box); the
-    # gripper frame is the TCP here, so that w = 0 means "where the hand was"
-    demo = demonstrations([-0.085, 0.01, 0.0], noise=0.001)
+    # a feasible but off-centre demonstration: the fingers reach over the box's face, 4 mm off
+    # to the side (9 cm apart, they leave 1.5 cm of play on either side of the 6 cm box, 5 mm
+    # more than the 1 cm clearance), the palm 1.25 cm before the face; the gripper frame is
+    # the TCP here, so that w = 0 means "where the hand was"
+    demo = demonstrations([-0.09, 0.004, 0.0], noise=0.001)
     tcp_only = dataclasses.replace(PR2, tcp_in_flange=None)
     results = {w: adapt_grasp(demo, box, tcp_only, GraspOptions(w=w)) for w in (0.0, 0.5, 1.0)}
     for r in results.values():
@@ -130,8 +131,8 @@ def test_weight_moves_between_the_demonstration_and_grasp_quality(box):
     assert d_g[2] <= d_g[1] + 1e-4 <= d_g[0] + 2e-4  # grasp quality rises
     # w = 0 stays at the demonstration; w = 1 puts the TCP on the centre of the enclosed
     # surface (d_g is its distance), wherever the demonstration was
-    assert np.linalg.norm(results[0.0].grasp.translation[0] - [-0.085, 0.01, 0.0]) < 0.005
-    assert results[1.0].d_g < 0.005 < results[0.0].d_g
+    assert np.linalg.norm(results[0.0].grasp.translation[0] - [-0.09, 0.004, 0.0]) < 0.005
+    assert results[1.0].d_g < min(0.005, results[0.0].d_g)
 
 
 def test_an_object_wider_than_the_gripper_is_infeasible():

@@ -71,9 +71,12 @@ class GraspOptions:
     position_bound, quaternion_bound : float
         Bounds of the refinement around each start, per position and per quaternion component.
     clearance_margin : float or None
-        Distance the samples must keep from the gripper boxes during the search, metres; None:
-        the sample spacing (a box edge can pass between samples by about that much). The
-        result is checked exactly against the mesh.
+        Distance the samples must keep from the open gripper's boxes, metres (None: the
+        sample spacing, the least that makes up for a box edge passing between samples). The
+        default, 1 cm, also leaves room for the millimetres by which a compliant arm strays
+        from its commanded path on the way in: with the spacing alone (3 mm), a simulated
+        drawer grasp was brushed by a finger during the reach. The result is checked exactly
+        against the mesh as well.
     max_iterations : int
         Iterations of each local refinement (SLSQP).
     max_evaluations : int
@@ -94,7 +97,7 @@ class GraspOptions:
     starts: int = 4
     position_bound: float = 0.03
     quaternion_bound: float = 0.5
-    clearance_margin: float | None = None
+    clearance_margin: float | None = 0.01
     max_iterations: int = 60
     max_evaluations: int = 120
     tolerance: float = 1e-6
