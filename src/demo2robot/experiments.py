@@ -91,7 +91,9 @@ class TaskResults:
 
     task: str
     trials: dict[str, list[Trial]] = field(default_factory=dict)
-    grasps: dict[str, SE3] = field(default_factory=dict)  # T_hand_tcp of each method
+    #: ``adapted``: the adapted grasp as a hand-to-gripper offset ``T_hand_tcp``; ``hand``: the
+    #: mean demonstrated ``T_object_hand``
+    grasps: dict[str, SE3] = field(default_factory=dict)
 
     def record(self, method: str) -> dict[str, int]:
         t = self.trials.get(method, [])
@@ -162,7 +164,9 @@ def run_experiments(
                 learned = learn(folders, model, spec, corrected=corrected, adapted=adapted)
                 res.trials[method] = _run(learned, geometry, where, spec)
                 if method == "adapted":
+                    assert learned.demonstrated is not None
                     res.grasps["adapted"] = hand_to_tcp(learned)
+                    res.grasps["hand"] = mean_pose(learned.demonstrated)  # T_object_hand
         # Table I: every task with every task's hand-to-gripper offset, and their average
         offsets = {t: results[t].grasps["adapted"] for t in tasks}
         offsets["average"] = mean_pose(SE3.concatenate(list(offsets.values())))
@@ -172,9 +176,7 @@ def run_experiments(
             cross[task] = {}
             for source, offset in offsets.items():
                 say(f"{task}: grasp of {source}")
-                base = learn(folders, model, spec, adapted=False)
-                assert base.demonstrated is not None
-                fixed = mean_pose(base.demonstrated) @ offset
+                fixed = results[task].grasps["hand"] @ offset  # this task's hand, that offset
                 learned = learn(folders, model, spec, grasp=fixed)
                 trials = _run(learned, geometry, where[:1], spec)
                 cross[task][source] = trials[0].success
