@@ -45,6 +45,16 @@ def body_pose(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> SE3:
     return SE3.from_pos_quat(np.array(b.xpos), wxyz_to_xyzw(np.array(b.xquat)))
 
 
+def body_position(data: mujoco.MjData, name: str) -> FloatArray:
+    """World position of a body, shape (3,), a copy."""
+    return np.array(data.body(name).xpos, dtype=np.float64)
+
+
+def set_control(model: mujoco.MjModel, data: mujoco.MjData, actuator: str, value: float) -> None:
+    """Set an actuator's control input."""
+    data.ctrl[model.actuator(actuator).id] = value
+
+
 def set_mocap(model: mujoco.MjModel, data: mujoco.MjData, name: str, pose: SE3) -> None:
     """Move a mocap body to a pose (length 1)."""
     i = model.body(name).mocapid[0]

@@ -283,9 +283,9 @@ def execute(
         t = min(stamps[k], times[-1])
         i = int(np.searchsorted(times, t, side="right")) - 1
         mj.set_mocap(model, data, "target", interpolate(times, poses, [t]))
-        data.ctrl[0] = close if closed[i] else 0.0
+        mj.set_control(model, data, "grip", close if closed[i] else 0.0)
         mujoco.mj_step(model, data)
-        executed[k] = data.body("gripper").xpos
+        executed[k] = mj.body_position(data, "gripper")
         touching = mj.contacts(model, data)
         if not closed[i] and not grasped:
             for a, b in touching:
@@ -296,7 +296,7 @@ def execute(
             fingers = {
                 (a if a.startswith(GRIPPER) else b)
                 for a, b in touching
-                if GRASPABLE in (a[:6], b[:6])
+                if a.startswith(GRASPABLE) or b.startswith(GRASPABLE)
             }
             grasped |= {"gripper_finger_left", "gripper_finger_right"} <= fingers
     travel = mj.joint_position(data, scene.joint) - start
