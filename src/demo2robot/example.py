@@ -8,6 +8,8 @@ generated opening is compared with the door's true arc.
 
 from __future__ import annotations
 
+import json
+import shutil
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -47,9 +49,6 @@ def learn_example(folder: Path) -> ExampleRun:
     """Learn the door of the bundled example and generate it elsewhere, writing into
     ``folder``: ``demonstrations/`` (the three raw demonstrations), ``door.stl`` (the mesh),
     ``model.json`` and ``generated/`` (``tcp.tum``, ``segments.csv``)."""
-    import json
-    import shutil
-
     geometry = simulate("door", EXAMPLE_SEED).geometry
     assert isinstance(geometry, DoorGeometry)
     demos = folder / "demonstrations"
