@@ -276,23 +276,25 @@ def execute(
     steps = int(np.ceil((times[-1] + settle) / TIMESTEP))
     executed = np.empty((steps, 3))
     stamps = np.arange(steps, dtype=np.float64) * TIMESTEP
+    # the commanded pose and gripper state of every step, at once (the settle holds the end)
+    held = np.minimum(stamps, times[-1])
+    targets = interpolate(times, poses, held)
+    closing = closed[np.searchsorted(times, held, side="right") - 1]
     collisions: list[tuple[str, str]] = []
     grasped = False
     close = gripper.max_opening / 2
     for k in range(steps):
-        t = min(stamps[k], times[-1])
-        i = int(np.searchsorted(times, t, side="right")) - 1
-        mj.set_mocap(model, data, "target", interpolate(times, poses, [t]))
-        mj.set_control(model, data, "grip", close if closed[i] else 0.0)
+        mj.set_mocap(model, data, "target", targets[k])
+        mj.set_control(model, data, "grip", close if closing[k] else 0.0)
         mujoco.mj_step(model, data)
         executed[k] = mj.body_position(data, "gripper")
         touching = mj.contacts(model, data)
-        if not closed[i] and not grasped:
+        if not closing[k] and not grasped:
             for a, b in touching:
                 ours, other = (a, b) if a.startswith(GRIPPER) else (b, a)
                 if ours.startswith(GRIPPER) and not other.startswith((GRIPPER, GRASPABLE)):
                     collisions.append((ours, other))
-        if closed[i]:
+        if closing[k]:
             fingers = {
                 (a if a.startswith(GRIPPER) else b)
                 for a, b in touching
