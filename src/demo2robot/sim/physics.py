@@ -23,7 +23,7 @@ from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.sim import mujoco_adapter as mj
 from demo2robot.sim.demonstrator import DoorGeometry, DrawerGeometry, Geometry
-from demo2robot.sim.meshes import BAR_RADIUS, POST_SIZE
+from demo2robot.sim.meshes import BAR_RADIUS, Parts, object_parts
 
 FloatArray = NDArray[np.float64]
 
@@ -72,18 +72,15 @@ def _bar(name: str, a: FloatArray, b: FloatArray) -> str:
     )
 
 
-def _handle(
-    centre: FloatArray, along: FloatArray, out: FloatArray, length: float, standoff: float
-) -> str:
-    """The bar on two posts of :func:`demo2robot.sim.meshes.object_mesh`, as MJCF geoms."""
-    half = 0.5 * length * along
-    parts = [_bar("handle_bar", centre - half, centre + half)]
-    for k, end in enumerate((-1.0, 1.0)):
-        size = np.full(3, POST_SIZE / 2)
-        size[int(np.argmax(np.abs(out)))] = standoff / 2
-        at = centre + end * (0.5 * length - POST_SIZE) * along - 0.5 * standoff * out
-        parts.append(_box(f"handle_post{k}", size, at))
-    return "\n".join(parts)
+def _geoms(parts: Parts, offset: FloatArray, mass: float) -> str:
+    """An object's primitives (:func:`demo2robot.sim.meshes.object_parts`) as MJCF geoms of a
+    body whose frame has the object frame at ``offset``."""
+    geoms = [_box(parts.name, parts.extents / 2, offset, f'mass="{mass:g}"')]
+    if parts.bar is not None:
+        geoms.append(_bar("handle_bar", parts.bar[0] + offset, parts.bar[1] + offset))
+    for k, (centre, half) in enumerate(parts.posts):
+        geoms.append(_box(f"handle_post{k}", half, centre + offset))
+    return "\n".join(geoms)
 
 
 def _gripper(spec: GripperSpec, start: SE3) -> tuple[str, str, str]:
@@ -134,53 +131,21 @@ _TENDON = """
 
 def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
     """The MJCF scene of a door or drawer with the gripper at ``start`` (``T_world_tcp``)."""
+    parts = object_parts(geometry)
     if isinstance(geometry, DoorGeometry):
         g = geometry
-        closed = SE3.from_pos_quat(np.asarray(g.hinge_position), np.asarray(g.closed_quat_xyzw))
+        body = SE3.from_pos_quat(np.asarray(g.hinge_position), np.asarray(g.closed_quat_xyzw))
         centre = np.array([0.5 * g.width, 0.0, 0.5 * g.height])  # the panel frame, in the body
-        bar = np.array([g.handle_radius, g.handle_standoff, g.handle_height])
-        standoff = g.handle_standoff - 0.5 * g.thickness
-        geoms = "\n".join(
-            [
-                _box(
-                    "door_panel", np.array([g.width, g.thickness, g.height]) / 2, centre, 'mass="4"'
-                ),
-                _handle(
-                    bar,
-                    np.array([0.0, 0.0, 1.0]),
-                    np.array([0.0, 1.0, 0.0]),
-                    g.handle_length,
-                    standoff,
-                ),
-            ]
-        )
+        geoms = _geoms(parts, centre, mass=4.0)
         joint = (
             '<joint name="hinge" type="hinge" axis="0 0 1" range="-0.05 2.0" damping="1.5" '
             'frictionloss="0.4"/>'
         )
-        body, offset, travel = closed, SE3.from_pos_quat(centre, [0, 0, 0, 1]), g.opening_angle
-        name = "hinge"
+        offset, travel, name = SE3.from_pos_quat(centre, [0, 0, 0, 1]), g.opening_angle, "hinge"
     elif isinstance(geometry, DrawerGeometry):
         d = geometry
         body = SE3.from_pos_quat(np.asarray(d.closed_position), np.asarray(d.quat_xyzw))
-        bar = np.array([0.5 * d.depth + d.handle_standoff, 0.0, 0.0])
-        geoms = "\n".join(
-            [
-                _box(
-                    "drawer_body",
-                    np.array([d.depth, d.width, d.height]) / 2,
-                    np.zeros(3),
-                    'mass="3"',
-                ),
-                _handle(
-                    bar,
-                    np.array([0.0, 1.0, 0.0]),
-                    np.array([1.0, 0.0, 0.0]),
-                    d.handle_length,
-                    d.handle_standoff,
-                ),
-            ]
-        )
+        geoms = _geoms(parts, np.zeros(3), mass=3.0)
         joint = (
             '<joint name="slide" type="slide" axis="1 0 0" range="-0.01 0.6" damping="8" '
             'frictionloss="2"/>'
