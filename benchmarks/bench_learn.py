@@ -27,13 +27,12 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
 from demo2robot.grasp import object_from_mesh
 from demo2robot.pipeline import learn
-from demo2robot.sim import simulate, write_demonstration
+from demo2robot.sim import write_demonstrations
 from demo2robot.sim.meshes import object_mesh
 
 TARGET_SECONDS = 3.0
@@ -52,14 +51,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"numpy {np.__version__} | {os.cpu_count()} CPUs"
     )
     with tempfile.TemporaryDirectory() as tmp:
-        geometry = simulate(args.task, 0).geometry
-        folders = []
-        for seed in range(args.demos):
-            demo = simulate(args.task, seed, geometry=geometry, duration=args.duration)
-            folder = Path(tmp) / f"demo{seed}"
-            folder.mkdir()
-            write_demonstration(demo, folder)
-            folders.append(folder)
+        geometry, folders = write_demonstrations(
+            args.task, tmp, range(args.demos), duration=args.duration
+        )
         mesh = object_mesh(geometry)
         learn(folders[:1] * 2, object_from_mesh(mesh), "pr2")  # warm-up
         best: dict[str, float] | None = None

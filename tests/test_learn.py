@@ -12,7 +12,7 @@ from demo2robot.grasp import collides, load_gripper, object_from_mesh
 from demo2robot.io import read_trajectory
 from demo2robot.pipeline import learn
 from demo2robot.se3 import SE3
-from demo2robot.sim import simulate, write_demonstration
+from demo2robot.sim import write_demonstrations
 from demo2robot.sim.meshes import object_mesh
 
 RATE = 30.0
@@ -21,14 +21,7 @@ MOVE = SE3.from_pos_quat([0.15, -0.2, 0.05], Rotation.from_euler("z", 25, degree
 
 
 def demonstrations(task, folder, seeds=(0, 1, 2)):
-    geometry = simulate(task, seeds[0]).geometry
-    dirs = []
-    for seed in seeds:
-        d = folder / f"{task}{seed}"
-        d.mkdir()
-        write_demonstration(simulate(task, seed, geometry=geometry), d)
-        dirs.append(d)
-    return geometry, dirs
+    return write_demonstrations(task, folder, seeds)
 
 
 def generated(task, tmp_path):

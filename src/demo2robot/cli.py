@@ -409,19 +409,15 @@ def demonstrate_cmd(
     """Write N simulated demonstrations of one object (the object of the first seed), each a
     folder of raw tracker files with the truth beside them, plus the object's mesh."""
     from demo2robot.io.outputs import atomic_directory
-    from demo2robot.sim import TASKS, simulate, write_demonstration
+    from demo2robot.sim import TASKS, write_demonstrations
     from demo2robot.sim.meshes import object_mesh
 
     if task not in TASKS:
         raise InputError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
     if count < 1:
         raise InputError(f"-n must be at least 1, got {count}")
-    geometry = simulate(task, seed).geometry
     with atomic_directory(out) as tmp:
-        for k in range(count):
-            folder = tmp / f"{task}{k:02d}"
-            folder.mkdir()
-            write_demonstration(simulate(task, seed + k, geometry=geometry), folder)
+        geometry, _ = write_demonstrations(task, tmp, range(seed, seed + count))
         object_mesh(geometry).export(tmp / f"{task}.stl")
     typer.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
 

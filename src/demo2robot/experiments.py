@@ -30,7 +30,7 @@ from demo2robot.correct.problem import mean_pose
 from demo2robot.grasp import GripperSpec, load_gripper, object_from_mesh
 from demo2robot.pipeline import LearnedTask, learn
 from demo2robot.se3 import SE3
-from demo2robot.sim import Geometry, moved, simulate, write_demonstration
+from demo2robot.sim import Geometry, moved, write_demonstrations
 from demo2robot.sim.meshes import object_mesh
 from demo2robot.sim.physics import build_scene, execute, path_distance, succeeded
 
@@ -143,13 +143,8 @@ def run_experiments(
     learnt: dict[str, tuple[Geometry, list[Path], Any, list[SE3]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for task in tasks:
-            geometry = simulate(task, opt.seed).geometry
-            folders = []
-            for k in range(opt.demonstrations):
-                folder = Path(tmp) / f"{task}{k}"
-                folder.mkdir()
-                write_demonstration(simulate(task, opt.seed + k, geometry=geometry), folder)
-                folders.append(folder)
+            seeds = range(opt.seed, opt.seed + opt.demonstrations)
+            geometry, folders = write_demonstrations(task, tmp, seeds)
             model = object_from_mesh(object_mesh(geometry))
             centre = geometry.pose_at([0.0]).translation[0]
             where = placements(opt, centre)

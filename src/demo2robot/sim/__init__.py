@@ -13,6 +13,7 @@ from demo2robot.sim.demonstrator import (
     moved,
     simulate,
     write_demonstration,
+    write_demonstrations,
 )
 
 __all__ = [
@@ -28,4 +29,5 @@ __all__ = [
     "moved",
     "simulate",
     "write_demonstration",
+    "write_demonstrations",
 ]

@@ -23,7 +23,7 @@ import dataclasses
 import json
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -1016,3 +1016,28 @@ def write_demonstration(demo: Demonstration, folder: str | Path) -> None:
     }
     (out / "truth_grasp.json").write_text(json.dumps(grasp, indent=2) + "\n")
     logger.info("wrote demonstration %s (seed %d) to %s", demo.task, demo.seed, out)
+
+
+def write_demonstrations(
+    task: str, folder: str | Path, seeds: Sequence[int], duration: float | None = None
+) -> tuple[Geometry, list[Path]]:
+    """Demonstrations of one object written into ``folder``: the object of the first seed,
+    one demonstration per seed (:func:`simulate`), each in a folder ``{task}{index:02d}``
+    (:func:`write_demonstration`).
+
+    Returns
+    -------
+    geometry : Geometry
+        The object's scene.
+    folders : list of Path
+    """
+    if not seeds:
+        raise ValueError("need at least one seed")
+    geometry = simulate(task, seeds[0]).geometry
+    folders = []
+    for index, seed in enumerate(seeds):
+        out = Path(folder) / f"{task}{index:02d}"
+        out.mkdir(parents=True)
+        write_demonstration(simulate(task, seed, geometry=geometry, duration=duration), out)
+        folders.append(out)
+    return geometry, folders
