@@ -341,7 +341,7 @@ def learn_cmd(
 
     from demo2robot.grasp import load_gripper, load_object
     from demo2robot.io.outputs import atomic_files
-    from demo2robot.motion import model_record
+    from demo2robot.motion import write_model
     from demo2robot.pipeline import learn
 
     spec = load_gripper(gripper)
@@ -353,7 +353,7 @@ def learn_cmd(
         )
     outputs = [out] if plot is None else [out, plot]
     with atomic_files(*outputs) as tmp:
-        tmp[0].write_text(json.dumps(model_record(learned.model), indent=1) + "\n")
+        write_model(tmp[0], learned.model)
         if plot is not None:
             from demo2robot.plots import learn_figure
 

@@ -8,7 +8,6 @@ generated opening is compared with the door's true arc.
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import dataclass
 from importlib import resources
@@ -18,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from demo2robot.evaluation import ArcCheck, door_arc_check
 from demo2robot.io.outputs import write_robot_trajectory
-from demo2robot.motion import model_record
+from demo2robot.motion import write_model
 from demo2robot.pipeline import LearnedTask, learn
 from demo2robot.se3 import SE3
 from demo2robot.sim import DoorGeometry, simulate, write_demonstration
@@ -61,7 +60,7 @@ def learn_example(folder: Path) -> ExampleRun:
     mesh = object_mesh(geometry)
     mesh.export(folder / "door.stl")
     learned = learn(dirs, folder / "door.stl", "pr2")
-    (folder / "model.json").write_text(json.dumps(model_record(learned.model), indent=1) + "\n")
+    write_model(folder / "model.json", learned.model)
     traj = learned.model.generate(PLACEMENT @ geometry.pose_at([0.0]))
     (folder / "generated").mkdir()
     write_robot_trajectory(

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from demo2robot.errors import InputError
-from demo2robot.io.outputs import atomic_files, grasp_record
+from demo2robot.io.outputs import atomic_files, grasp_record, read_json
 from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3, interpolate, so3_log
 from demo2robot.segment import LABELS, MANIPULATION, runs
@@ -401,10 +401,15 @@ def model_from_record(data: Any, source: str) -> MotionModel:
     return MotionModel(tuple(segments), grasp, dict(data["gripper"]))
 
 
+def write_model(path: str | Path, model: MotionModel) -> None:
+    """Write a model file (JSON)."""
+    Path(path).write_text(json.dumps(model_record(model), indent=1) + "\n")
+
+
 def save_model(path: str | Path, model: MotionModel) -> None:
     """Write a model file (JSON), all or nothing."""
     with atomic_files(path) as tmp:
-        tmp[0].write_text(json.dumps(model_record(model), indent=1) + "\n")
+        write_model(tmp[0], model)
 
 
 def load_model(path: str | Path) -> MotionModel:
@@ -415,15 +420,4 @@ def load_model(path: str | Path) -> MotionModel:
     InputError
         If the file cannot be read, is not JSON, or is not a valid model of this version.
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f"cannot read file: {exc.strerror}", path) from None
-    except UnicodeDecodeError:
-        raise InputError("not valid JSON: not a text file", path) from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
-    return model_from_record(data, str(path))
+    return model_from_record(read_json(path), str(path))

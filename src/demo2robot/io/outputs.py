@@ -87,6 +87,25 @@ def grasp_record(grasp: SE3) -> dict[str, list[float]]:
     }
 
 
+def read_json(path: str | Path) -> Any:
+    """The content of a JSON file.
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read, is not text, or is not JSON (naming the line).
+    """
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror}", path) from None
+    except UnicodeDecodeError:
+        raise InputError("not valid JSON: not a text file", path) from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
+
+
 def write_grasp_json(path: str | Path, record: dict[str, Any]) -> None:
     """Write a JSON object with a trailing newline."""
     Path(path).write_text(json.dumps(record, indent=2) + "\n")
@@ -160,14 +179,7 @@ def read_grasps_json(path: str | Path) -> SE3:
         Naming the file and the entry: unreadable, not JSON, no grasps, a malformed entry.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"cannot read file: {exc.strerror}", path) from None
-    except UnicodeDecodeError:
-        raise InputError("not valid JSON: not a text file", path) from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
+    data = read_json(path)
     items = data.get("grasps") if isinstance(data, dict) else data
     if not isinstance(items, list) or not items:
         raise InputError("expected a non-empty list of grasps (or a 'grasps' key)", path)
