@@ -280,12 +280,13 @@ def demonstration_distance(
 
 
 def _flange_poses(
-    position: FloatArray, R: FloatArray, gripper: GripperSpec
+    position: FloatArray, q: FloatArray, R: FloatArray, gripper: GripperSpec
 ) -> tuple[FloatArray, FloatArray]:
-    """Positions and unit quaternions of the gripper frame for TCP poses ``(position, R)``:
-    ``T_object_tcp · T_tcp_flange``, or the TCP itself when the spec has no flange."""
+    """Positions and unit quaternions of the gripper frame for TCP poses ``(position, q)``
+    (``R`` the rotation matrices of ``q``): ``T_object_tcp · T_tcp_flange``, or the TCP
+    itself when the spec has no flange."""
     if gripper.tcp_in_flange is None:
-        return position, Rotation.from_matrix(R).as_quat()
+        return position, q
     back = gripper.tcp_in_flange.inv()
     p = position + np.einsum("mij,j->mi", R, back.translation[0])
     return p, Rotation.from_matrix(R @ back.rotation[0]).as_quat()
@@ -356,7 +357,8 @@ def evaluate(
             d_g[out] = nearest + options.R
     # eq. 10 scores the TCP, x · x^t; eq. 5 compares the gripper's own frame x with the hand:
     # the frame the robot commands (the flange), where the spec gives one
-    d_d = demonstration_distance(*_flange_poses(position, R, gripper), demonstrated, options.beta)
+    frame_p, frame_q = _flange_poses(position, q, R, gripper)
+    d_d = demonstration_distance(frame_p, frame_q, demonstrated, options.beta)
     psi = options.w * d_g + (1.0 - options.w) * d_d
     return Evaluation(psi, d_g, d_d, in_gripper, clearance)
 
