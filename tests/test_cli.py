@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from demo2robot.cli import app, example_folder
+from demo2robot.cli import app
+from demo2robot.example import example_folder
 from demo2robot.io import read_trajectory
 
 runner = CliRunner()

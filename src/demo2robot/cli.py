@@ -17,7 +17,6 @@ import typer
 
 from demo2robot.correct import CorrectOptions
 from demo2robot.errors import InputError
-from demo2robot.example import example_folder
 from demo2robot.pipeline import (
     CorrectedDemonstration,
     PipelineOptions,
@@ -166,7 +165,7 @@ def demo_cmd(
     door's true arc.
     """
     from demo2robot.evaluation import compare_to_truth, read_truth
-    from demo2robot.example import ExampleRun, learn_example
+    from demo2robot.example import ExampleRun, example_folder, learn_example
 
     src = folder or example_folder()
     demo = correct_files(src / "hand.tum", src / "object.tum")

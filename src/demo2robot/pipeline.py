@@ -9,12 +9,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from demo2robot.align import match
 from demo2robot.correct import CorrectionResult, CorrectOptions, correct
 from demo2robot.errors import InputError
-from demo2robot.grasp import GraspOptions, GraspResult, GripperSpec, ObjectModel
 from demo2robot.io import read_corrected, read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
 from demo2robot.motion import MotionModel, MotionOptions, fit_motion_model, object_frame
@@ -22,6 +21,9 @@ from demo2robot.retarget import RobotTrajectory, retarget
 from demo2robot.se3 import SE3
 from demo2robot.segment import Segmentation, SegmentOptions, segment
 from demo2robot.trajectory import Trajectory
+
+if TYPE_CHECKING:  # grasp adaption (trimesh, fcl) is imported only by what uses it
+    from demo2robot.grasp import GraspOptions, GraspResult, GripperSpec, ObjectModel
 
 log = logging.getLogger(__name__)
 
@@ -206,6 +208,8 @@ def learn(
     """
     from demo2robot.correct.problem import mean_pose
     from demo2robot.grasp import (
+        GripperSpec,
+        ObjectModel,
         adapt_grasp,
         demonstrated_grasps,
         load_gripper,
