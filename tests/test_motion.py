@@ -16,7 +16,7 @@ from demo2robot.motion import (
     object_frame,
     save_model,
 )
-from demo2robot.retarget import retarget
+from demo2robot.retarget import follow_hand, retarget
 from demo2robot.se3 import SE3
 from demo2robot.trajectory import Trajectory
 
@@ -87,6 +87,23 @@ def test_retarget_needs_a_manipulation():
         retarget(hand, obj, ["reach"] * len(labels), GRASP)
 
 
+def test_follow_hand_moves_the_gripper_with_the_hand_by_a_fixed_offset():
+    hand, obj, labels = door_demo(SE3.identity(1), (1.0, 1.5, 1.0), seed=1)
+    offset = TCP_TO_HAND.inv()
+    robot = follow_hand(hand, labels, offset)
+    expected = hand.poses @ offset
+    np.testing.assert_allclose(robot.tcp.translation, expected.translation, atol=1e-12)
+    np.testing.assert_allclose(robot.tcp.rotation, expected.rotation, atol=1e-12)
+    # this hand held the panel exactly, so in manipulation that is the grasp held fixed
+    m = np.asarray(labels) == "manipulation"
+    np.testing.assert_allclose(
+        robot.tcp.translation[m], (obj.poses[m] @ GRASP).translation, atol=1e-12
+    )
+    np.testing.assert_array_equal(robot.gripper_closed, m)
+    with pytest.raises(ValueError, match="no manipulation"):
+        follow_hand(hand, ["reach"] * len(labels), offset)
+
+
 def _fit(bases, durations):
     robots, frames = [], []
     for k, (base, d) in enumerate(zip(bases, durations, strict=True)):
@@ -108,6 +125,28 @@ DURATIONS = [(1.5, 2.0, 1.2), (1.2, 2.4, 1.0), (1.8, 1.8, 1.4)]
 @pytest.fixture(scope="module")
 def door_model():
     return _fit(BASES, DURATIONS)
+
+
+def test_generated_trajectory_meets_the_grasp_exactly(door_model):
+    """GMR is only close to the demonstrations; the generated reach still ends, and the
+    manipulation starts, exactly at the grasp, and the segments join without a step."""
+    new_object = SE3.from_pos_quat([0.3, -0.2, 0.1], [0.0, 0.0, 0.3826834, 0.9238795])
+    traj = door_model.generate(new_object, rate=RATE)
+    m = np.asarray(traj.labels) == "manipulation"
+    first = int(np.argmax(m))
+    at_grasp = new_object @ door_model.grasp
+    # the boundary pose (the last of the reach) is the grasp, to rounding
+    boundary = traj.tcp[first - 1]
+    np.testing.assert_allclose(boundary.translation, at_grasp.translation, atol=1e-9)
+    np.testing.assert_allclose(boundary.rotation, at_grasp.rotation, atol=1e-9)
+    # without the joining, the regression alone misses the grasp by more than rounding
+    raw = door_model.segments[1].predict(np.array([0.0]))
+    assert np.linalg.norm(raw.translation[0] - door_model.grasp.translation[0]) > 1e-6
+    # the step into and out of the manipulation is no larger than the steps beside it
+    steps = np.linalg.norm(np.diff(traj.tcp.translation, axis=0), axis=1)
+    last = len(m) - 1 - int(np.argmax(m[::-1]))
+    for i in (first - 1, last):
+        assert steps[i] <= 2.0 * max(steps[i - 2], steps[i + 1]) + 1e-6
 
 
 def test_generated_door_opening_follows_the_arc_elsewhere(door_model):

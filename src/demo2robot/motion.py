@@ -133,6 +133,13 @@ class MotionModel:
     def generate(self, T_world_object: SE3, rate: float = 30.0) -> RobotTrajectory:
         """TCP poses for the object standing at ``T_world_object`` before manipulation.
 
+        The regression is joined to the grasp it was learnt for, as the demonstrations were
+        (:func:`demo2robot.retarget.retarget`): the first manipulation starts exactly at
+        ``grasp`` (its regression shifted by a constant offset in the TCP frame), a segment
+        before it is bent to end there and a segment after it to start where it ended (an
+        offset blended in from nothing at the segment's far end). GMR's small errors at the
+        ends of a segment would otherwise put the fingers a few millimetres beside a handle.
+
         Returns
         -------
         RobotTrajectory
@@ -140,14 +147,24 @@ class MotionModel:
         """
         if not rate > 0:
             raise ValueError(f"rate must be positive, got {rate}")
+        counts = [max(2, round(seg.duration * rate) + 1) for seg in self.segments]
+        grids = [np.linspace(0.0, 1.0, n) for n in counts]
+        local = [seg.predict(s) for seg, s in zip(self.segments, grids, strict=True)]
+        labels_of = [seg.label for seg in self.segments]
+        if MANIPULATION in labels_of:
+            m = labels_of.index(MANIPULATION)
+            local[m] = local[m] @ (local[m][0].inv() @ self.grasp)
+            for k in range(m - 1, -1, -1):  # bend the segments before it to meet it
+                local[k] = local[k] @ _blend(local[k][-1].inv() @ local[k + 1][0], grids[k])
+            for k in range(m + 1, len(local)):  # and those after it to leave from its end
+                local[k] = local[k] @ _blend(local[k][0].inv() @ local[k - 1][-1], 1 - grids[k])
         stamps, poses, labels = [], [], []
         t0 = 0.0
         for k, seg in enumerate(self.segments):
-            count = max(2, round(seg.duration * rate) + 1)
-            s = np.linspace(0.0, 1.0, count)[(1 if k else 0) :]  # boundaries once
-            stamps.append(t0 + s * seg.duration)
-            poses.append(T_world_object @ seg.predict(s))
-            labels += [seg.label] * len(s)
+            first = 1 if k else 0  # boundaries once
+            stamps.append(t0 + grids[k][first:] * seg.duration)
+            poses.append(T_world_object @ local[k][first:])
+            labels += [seg.label] * (counts[k] - first)
             t0 += seg.duration
         labels_t = tuple(labels)
         return RobotTrajectory(
@@ -156,6 +173,13 @@ class MotionModel:
             labels=labels_t,
             gripper_closed=np.array([label == MANIPULATION for label in labels_t]),
         )
+
+
+def _blend(offset: SE3, weight: FloatArray) -> SE3:
+    """``offset`` (length 1) scaled along its geodesic from the identity: ``weight`` 0 gives
+    the identity, 1 the offset; shape (m,)."""
+    ends = SE3.concatenate([SE3.identity(1), offset])
+    return interpolate(np.array([0.0, 1.0]), ends, np.clip(weight, 0.0, 1.0))
 
 
 def object_frame(obj_poses: SE3, labels: Sequence[str]) -> SE3:

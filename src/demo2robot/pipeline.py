@@ -17,7 +17,7 @@ from demo2robot.errors import InputError
 from demo2robot.io import read_corrected, read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
 from demo2robot.motion import MotionModel, MotionOptions, fit_motion_model, object_frame
-from demo2robot.retarget import RobotTrajectory, retarget
+from demo2robot.retarget import RobotTrajectory, follow_hand, retarget
 from demo2robot.se3 import SE3
 from demo2robot.segment import Segmentation, SegmentOptions, segment
 from demo2robot.trajectory import Trajectory
@@ -196,9 +196,11 @@ def learn(
 
     ``progress`` is called with the index and folder of each demonstration once corrected.
     The paper's baselines leave steps out: ``corrected=False`` learns from the time-matched,
-    interpolated trajectories instead of the corrected ones; ``adapted=False`` uses the mean
-    demonstrated hand pose as the grasp (the gripper goes where the hand went); ``grasp``
-    imposes a grasp ``T_object_tcp`` (a fixed hand-to-gripper offset, Table I).
+    interpolated trajectories instead of the corrected ones, the gripper moved with the
+    hand (:func:`demo2robot.retarget.follow_hand`, offset ``mean(X_G)^-1 x_g*``);
+    ``adapted=False`` uses the mean demonstrated hand pose as the grasp (the gripper goes where
+    the hand went); ``grasp`` imposes a grasp ``T_object_tcp`` (a fixed hand-to-gripper
+    offset, Table I).
 
     Raises
     ------
@@ -245,7 +247,11 @@ def learn(
         chosen = score_grasp(mean_pose(X_G), X_G, model, spec, grasp_options)
     now = time.perf_counter()
     seconds["adapt"], clock = now - clock, now
-    robot = [retarget(h, o, lab, chosen.grasp) for (h, o), lab in pairs]
+    if corrected:
+        robot = [retarget(h, o, lab, chosen.grasp) for (h, o), lab in pairs]
+    else:
+        offset = mean_pose(X_G).inv() @ chosen.grasp
+        robot = [follow_hand(h, lab, offset) for (h, _), lab in pairs]
     frames = [object_frame(o.poses, lab) for (_, o), lab in pairs]
     now = time.perf_counter()
     seconds["retarget"], clock = now - clock, now

@@ -6,6 +6,11 @@ the hand-to-TCP transform at the transition (``T_hand_tcp = x_h^-1 · x_o · x_g
 that the reach ends exactly at the grasp and the retreat starts exactly where the manipulation
 ended, position and orientation. A stretch between two manipulations blends the offsets of
 both its ends. The gripper is open in reach and retreat and closed in manipulation.
+
+Without a corrected object track there is nothing to hold the grasp fixed against: the paper's
+baselines (§VI) move the gripper with the hand, ``x_r = x_h · T_hand_tcp`` throughout
+(:func:`follow_hand`), so that what the hand tracker missed and the interpolation filled in
+reaches the robot as it is.
 """
 
 from __future__ import annotations
@@ -98,6 +103,37 @@ def retarget(
     return RobotTrajectory(
         timestamps=t,
         tcp=SE3(rotation, translation),
+        labels=tuple(str(label) for label in labels),
+        gripper_closed=manipulation.copy(),
+    )
+
+
+def follow_hand(hand: Trajectory, labels: Sequence[str], hand_to_tcp: SE3) -> RobotTrajectory:
+    """The TCP trajectory of a gripper moved with the hand: ``x_r = x_h · T_hand_tcp`` at every
+    stamp, open in reach and retreat, closed in manipulation.
+
+    Parameters
+    ----------
+    hand : Trajectory
+        ``T_world_hand`` (e.g. time-matched and interpolated, not corrected).
+    labels : sequence of str
+        Segment label of every stamp; at least one manipulation.
+    hand_to_tcp : SE3, length 1
+        The fixed hand-to-gripper offset (identity: the gripper goes where the hand went).
+
+    Raises
+    ------
+    ValueError
+        If the lengths disagree or there is no manipulation.
+    """
+    if len(labels) != len(hand):
+        raise ValueError("hand and labels must be on one timeline")
+    manipulation = np.asarray(labels) == MANIPULATION
+    if not manipulation.any():
+        raise ValueError("no manipulation segment")
+    return RobotTrajectory(
+        timestamps=np.asarray(hand.timestamps, dtype=np.float64),
+        tcp=hand.poses @ hand_to_tcp,
         labels=tuple(str(label) for label in labels),
         gripper_closed=manipulation.copy(),
     )
