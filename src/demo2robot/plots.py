@@ -11,10 +11,11 @@ from demo2robot.segment import Segmentation
 from demo2robot.trajectory import Trajectory
 
 if TYPE_CHECKING:
+    from matplotlib.artist import Artist
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from demo2robot.pipeline import LearnedTask
+    from demo2robot.pipeline import CorrectedDemonstration, LearnedTask
 
 _AXES = "xyz"
 
@@ -280,6 +281,295 @@ def learn_figure(points: np.ndarray, learned: LearnedTask, title: str = "") -> F
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(name)
     fig.axes[0].legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+# -- Fig. 2: raw, interpolated and corrected trajectories, top view --------------------------------
+
+
+def filled_stretches(trajectory: Trajectory, gap_factor: float = 1.5) -> list[slice]:
+    """The stretches of a time-matched trajectory that were filled in across a real gap.
+
+    On the matched timeline (the union of both streams' stamps) about every other stamp of a
+    stream is unobserved: a pose interpolated between two neighbouring observations. Those are
+    not gaps. A run of unobserved stamps is a *filled stretch* when the observed stamps that
+    bracket it lie more than ``gap_factor`` times the median interval between observations
+    apart (at the timeline's ends the run's own first or last stamp stands in for the missing
+    bracket).
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        Time-matched, with its ``observed`` mask.
+    gap_factor : float, default 1.5
+        How many typical observation intervals a gap must span.
+
+    Returns
+    -------
+    list of slice
+        Index ranges in time order, each from the observed stamp before the run to the observed
+        stamp after it, both included where they exist; the unobserved stamps of a stretch are
+        ``~trajectory.observed[s]``. All stamps, if none is observed.
+    """
+    from demo2robot.segment import runs
+
+    n = len(trajectory)
+    obs = trajectory.observed
+    t = trajectory.timestamps
+    observed_t = t[obs]
+    if len(observed_t) == 0:
+        return [slice(0, n)] if n else []
+    typical = float(np.median(np.diff(observed_t))) if len(observed_t) > 1 else np.inf
+    out = []
+    for a, b in runs(~obs):
+        lo, hi = max(a - 1, 0), min(b, n - 1)
+        if t[hi] - t[lo] > gap_factor * typical:
+            out.append(slice(lo, hi + 1))
+    return out
+
+
+def _split_filled(
+    xy: np.ndarray, observed: np.ndarray, stretches: list[slice]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``xy`` (n, 2) as a solid polyline with the stretches' unobserved points cut out (NaN),
+    and the stretches themselves as one polyline of pieces separated by NaN rows."""
+    solid = np.array(xy, dtype=np.float64)
+    pieces = []
+    for s in stretches:
+        solid[s][~observed[s]] = np.nan
+        pieces += [xy[s], np.full((1, 2), np.nan)]
+    dashed = np.concatenate(pieces[:-1]) if pieces else np.empty((0, 2))
+    return solid, dashed
+
+
+def _mark_manipulation(ax: Axes, xy: np.ndarray, slices: list[slice], dots: bool = False) -> None:
+    """A wide translucent green band under the path ``xy`` (n, 2) over each slice (or, with
+    ``dots``, a green halo around each sample there, so that no path is drawn across gaps)."""
+    for k, s in enumerate(slices):
+        ax.plot(
+            xy[s, 0],
+            xy[s, 1],
+            "o" if dots else "-",
+            ms=6,
+            lw=7,
+            mew=0,
+            color="tab:green",
+            alpha=0.25,
+            solid_capstyle="round",
+            zorder=1,
+            label="manipulation" if k == 0 else None,
+        )
+
+
+def _samples_in(timestamps: np.ndarray, t: np.ndarray, slices: list[slice]) -> list[slice]:
+    """The index ranges of ``timestamps`` inside the spans ``t[s.start]..t[s.stop - 1]``."""
+    return [
+        slice(
+            int(np.searchsorted(timestamps, t[s.start], side="left")),
+            int(np.searchsorted(timestamps, t[s.stop - 1], side="right")),
+        )
+        for s in slices
+    ]
+
+
+def _common_limits(
+    xys: list[np.ndarray], pad: float = 0.05, min_span: float = 0.02
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """x and y limits holding every point of ``xys`` (each (n, 2), NaN ignored), padded."""
+    pts = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in xys])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return (0.0, 1.0), (0.0, 1.0)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    margin = pad * max(float((hi - lo).max()), min_span)
+    return (
+        (float(lo[0] - margin), float(hi[0] + margin)),
+        (float(lo[1] - margin), float(hi[1] + margin)),
+    )
+
+
+def trajectories_figure(
+    demo: CorrectedDemonstration,
+    truth_hand: Trajectory | None = None,
+    title: str = "",
+    *,
+    gap_factor: float = 1.5,
+) -> Figure:
+    """Fig. 2 of the paper: one demonstration seen from above (world x, y), in three panels
+    with the same limits and equal aspect.
+
+    (a) *raw*: the raw hand and object samples as dots; (b) *interpolated*: the time-matched
+    trajectories as lines, solid where observed and dashed across the stretches that were
+    filled in (:func:`filled_stretches`); (c) *corrected*: the corrected trajectories. Hand red,
+    object blue; the hand's manipulation segments are marked in green (a band along the
+    path, halos around the raw samples).
+
+    Parameters
+    ----------
+    demo : CorrectedDemonstration
+    truth_hand : Trajectory, optional
+        Ground-truth hand path, drawn thin grey in (b) and (c).
+    title : str, optional
+        The figure's title.
+    gap_factor : float, default 1.5
+        Passed to :func:`filled_stretches`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Axes ``raw``, ``interpolated``, ``corrected`` in that order. The filled stretches of a
+        stream are one line labelled ``"<hand|object> filled (not observed)"``, its observed
+        parts one line labelled ``"<hand|object> interpolated"``.
+    """
+    from matplotlib.figure import Figure
+
+    i, j = 0, 1
+    fig = Figure(figsize=(15, 5.6), layout="constrained")
+    first = fig.add_subplot(1, 3, 1)
+    axes = [first, *(fig.add_subplot(1, 3, k, sharex=first, sharey=first) for k in (2, 3))]
+    t = demo.hand.timestamps
+    manipulation = demo.segmentation.manipulation_slices
+    drawn: list[np.ndarray] = []
+    streams = (
+        ("hand", "tab:red", demo.raw_hand, demo.hand, demo.result.hand),
+        ("object", "tab:blue", demo.raw_object, demo.obj, demo.result.obj),
+    )
+    raw_ax, matched_ax, corrected_ax = axes
+    for name, color, raw, matched, corrected in streams:
+        raw_xy = raw.positions[:, [i, j]]
+        matched_xy = matched.positions[:, [i, j]]
+        corrected_xy = corrected.positions[:, [i, j]]
+        drawn += [raw_xy, matched_xy, corrected_xy]
+        if name == "hand":
+            _mark_manipulation(
+                raw_ax, raw_xy, _samples_in(raw.timestamps, t, manipulation), dots=True
+            )
+            _mark_manipulation(matched_ax, matched_xy, manipulation)
+            _mark_manipulation(corrected_ax, corrected_xy, manipulation)
+        raw_ax.plot(*raw_xy.T, ".", ms=2.5, color=color, label=f"{name} raw")
+        solid, dashed = _split_filled(
+            matched_xy, matched.observed, filled_stretches(matched, gap_factor)
+        )
+        matched_ax.plot(*solid.T, "-", lw=1.2, color=color, label=f"{name} interpolated")
+        matched_ax.plot(
+            *dashed.T, "--", lw=1.6, color=color, alpha=0.7, label=f"{name} filled (not observed)"
+        )
+        corrected_ax.plot(*corrected_xy.T, "-", lw=1.2, color=color, label=f"{name} corrected")
+    if truth_hand is not None:
+        truth_xy = truth_hand.positions[:, [i, j]]
+        drawn.append(truth_xy)
+        for ax in (matched_ax, corrected_ax):
+            ax.plot(*truth_xy.T, "-", lw=0.7, color="0.55", zorder=1.5, label="hand truth")
+    xlim, ylim = _common_limits(drawn)
+    for ax, name in zip(axes, ("(a) raw", "(b) interpolated", "(c) corrected"), strict=True):
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(f"{_AXES[i]} (m)")
+        ax.set_title(name)
+    raw_ax.set_ylabel(f"{_AXES[j]} (m)")
+    for ax in axes[1:]:
+        ax.tick_params(labelleft=False)
+    handles: dict[str, Artist] = {}
+    for ax in (matched_ax, corrected_ax, raw_ax):  # the band, not the halo, as manipulation's
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    fig.legend(
+        list(handles.values()), list(handles), loc="outside lower center", ncols=5, fontsize=8
+    )
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+# -- Fig. 7: execution error along the path --------------------------------------------------------
+
+#: fixed colours of the methods compared in :func:`execution_error_figure`
+METHOD_COLORS = {"corrected": "tab:green", "interpolated": "tab:red"}
+
+
+def _error_curve(s: np.ndarray, error_mm: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """``s`` (k,) and ``error_mm`` (k,) or (runs, k) as float arrays, the error as (runs, k)."""
+    s = np.asarray(s, dtype=np.float64)
+    e = np.asarray(error_mm, dtype=np.float64)
+    if s.ndim != 1:
+        raise ValueError(f"{where}: s must have shape (k,), got {s.shape}")
+    if e.ndim not in (1, 2) or e.shape[-1] != len(s) or e.size == 0:
+        raise ValueError(
+            f"{where}: error_mm must have shape ({len(s)},) or (runs, {len(s)}), got {e.shape}"
+        )
+    return s, e.reshape(-1, len(s))
+
+
+def plot_execution_error(
+    ax: Axes, methods: dict[str, tuple[np.ndarray, np.ndarray]], title: str = ""
+) -> Axes:
+    """Execution error along the normalised path, one line per method (one panel of Fig. 7).
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    methods : dict of str to (ndarray, ndarray)
+        Per method ``(s, error_mm)``: ``s`` shape (k,), the normalised path length in [0, 1];
+        ``error_mm`` shape (k,), or (runs, k) for several runs, drawn as their mean with a light
+        min-max band. ``corrected`` is green and ``interpolated`` red (:data:`METHOD_COLORS`),
+        other methods take the axes' colour cycle.
+    title : str, optional
+
+    Raises
+    ------
+    ValueError
+        If an array has the wrong shape.
+    """
+    for method, (s_in, e_in) in methods.items():
+        s, e = _error_curve(s_in, e_in, f"{title or 'curves'}/{method}")
+        (line,) = ax.plot(
+            s, e.mean(axis=0), "-", lw=1.4, color=METHOD_COLORS.get(method), label=method
+        )
+        if np.ndim(e_in) == 2:
+            ax.fill_between(
+                s, e.min(axis=0), e.max(axis=0), color=line.get_color(), alpha=0.2, lw=0
+            )
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlabel("normalised path length")
+    ax.set_ylabel("execution error (mm)")
+    ax.set_title(title)
+    ax.legend(fontsize=8, loc="best")
+    return ax
+
+
+def execution_error_figure(
+    curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], title: str = ""
+) -> Figure:
+    """Fig. 7 of the paper: the execution error along the path, one panel per task.
+
+    Parameters
+    ----------
+    curves : dict of str to dict of str to (ndarray, ndarray)
+        ``curves[task][method] = (s, error_mm)`` as in :func:`plot_execution_error`; panels in
+        the order of the tasks, titled by them.
+    title : str, optional
+        The figure's title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        If ``curves`` is empty or an array has the wrong shape.
+    """
+    from matplotlib.figure import Figure
+
+    if not curves:
+        raise ValueError("curves is empty: expected at least one task")
+    fig = Figure(figsize=(4.6 * len(curves), 3.8), layout="constrained")
+    for k, (task, methods) in enumerate(curves.items()):
+        plot_execution_error(fig.add_subplot(1, len(curves), k + 1), methods, task)
     if title:
         fig.suptitle(title)
     return fig
