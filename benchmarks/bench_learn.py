@@ -32,7 +32,7 @@ import numpy as np
 
 from demo2robot.grasp import object_from_mesh
 from demo2robot.pipeline import learn
-from demo2robot.sim import write_demonstrations
+from demo2robot.sim import TASKS, write_demonstrations
 from demo2robot.sim.meshes import object_mesh
 
 TARGET_SECONDS = 3.0
@@ -40,7 +40,7 @@ TARGET_SECONDS = 3.0
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", default="door", choices=["door", "drawer"])
+    parser.add_argument("--task", default="door", choices=list(TASKS))
     parser.add_argument("--demos", type=int, default=5)
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--repeat", type=int, default=3)

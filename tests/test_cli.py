@@ -142,7 +142,7 @@ def test_demo_and_simulate(tmp_path):
         assert (tmp_path / "demo" / name).is_file(), name
     assert len(list((tmp_path / "demo" / "demonstrations").iterdir())) == 3
     assert "collision free True" in r.stdout and "off the true arc by" in r.stdout
-    r = invoke("simulate", "box", "-o", tmp_path / "box", "--seed", "3", "--hand-gap", "1.0")
+    r = invoke("simulate", "cereal", "-o", tmp_path / "box", "--seed", "3", "--hand-gap", "1.0")
     assert r.exit_code == 0, r.output
     r = invoke("demo", "-o", tmp_path / "demo2", "--folder", tmp_path / "box")
     assert r.exit_code == 0, r.output
@@ -185,3 +185,18 @@ def test_demonstrate_writes_n_demonstrations_of_one_object(tmp_path):
     np.testing.assert_allclose(starts[0], starts[1], atol=1e-12)
     bad = invoke("demonstrate", "--task", "window", "-o", tmp_path / "w")
     assert bad.exit_code == 2 and not (tmp_path / "w").exists()
+    # the hand is occluded for a second in the middle of each manipulation, as the experiments'
+    for folder in folders:
+        segments = (folder / "truth_segments.csv").read_text().splitlines()[1:]
+        m0, m1 = (float(v) for v in segments[1].split(",")[1:])
+        gaps = [line.split(",") for line in (folder / "truth_gaps.csv").read_text().splitlines()]
+        assert any(
+            g[0] == "hand"
+            and m0 < float(g[1])
+            and float(g[2]) < m1
+            and abs(float(g[2]) - float(g[1]) - 1.0) < 1e-9
+            for g in gaps[1:]
+        )
+    too_long = invoke("demonstrate", "--task", "door", "--hand-gap", 9, "-o", tmp_path / "g")
+    assert too_long.exit_code == 2 and "hand_gap" in too_long.output
+    assert not (tmp_path / "g").exists()

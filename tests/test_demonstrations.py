@@ -9,7 +9,7 @@ import pytest
 from demo2robot.evaluation import GroundTruth, compare_to_truth, occluded_frames, rmse
 from demo2robot.pipeline import correct_trajectories
 from demo2robot.segment import MANIPULATION
-from demo2robot.sim import simulate
+from demo2robot.sim import TASKS, simulate
 
 SEEDS = range(12)
 
@@ -34,7 +34,7 @@ def test_door_hand_occluded_in_manipulation_is_recovered(seed):
     assert corrected * 3 <= interpolated, (corrected, interpolated)
 
 
-@pytest.mark.parametrize("task", ["door", "drawer", "box"])
+@pytest.mark.parametrize("task", TASKS)
 @pytest.mark.parametrize("seed", SEEDS)
 def test_segments_and_fixed_grasp(task, seed):
     _demo, result, truth = run(task, seed)

@@ -18,10 +18,12 @@ from demo2robot.io.tum import read_trajectory
 from demo2robot.se3 import SE3
 from demo2robot.sim import (
     TASKS,
-    BoxGeometry,
+    BowlGeometry,
+    CerealGeometry,
     Demonstration,
     DoorGeometry,
     DrawerGeometry,
+    SlideGeometry,
     TrackerOptions,
     simulate,
     write_demonstration,
@@ -158,11 +160,11 @@ def test_hand_marker_wobbles_slowly() -> None:
 
 
 def test_sign_flips_occur_and_can_be_switched_off() -> None:
-    demo = simulate("box", 4)
+    demo = simulate("cereal", 4)
     for traj in (demo.hand, demo.object):
         flipped = np.mean(traj.quat_xyzw[:, 3] < 0)
         assert 0.08 < flipped < 0.35
-    calm = simulate("box", 4, tracker=TrackerOptions(flip_probability=0.0))
+    calm = simulate("cereal", 4, tracker=TrackerOptions(flip_probability=0.0))
     assert np.all(calm.hand.quat_xyzw[:, 3] >= 0) and np.all(calm.object.quat_xyzw[:, 3] >= 0)
     # Flips change the sign only: the rotations are the same.
     np.testing.assert_allclose(np.abs(demo.hand.quat_xyzw), np.abs(calm.hand.quat_xyzw))
@@ -181,10 +183,12 @@ def test_grasp_is_constant_during_manipulation(task: str, seed: int) -> None:
     assert len(demo.grasp) == 1
     err = _pose_distance(demo.grasp, T_object_hand[np.flatnonzero(m)])
     assert err.max() < 1e-9
-    # The marker sits a few centimetres from the grasp point, not on it.
+    # The marker sits a few centimetres from the grasp point, not on it: far for a fingertip
+    # grasp of a handle, close for a wide grasp with the palm on the object.
     handle = demo.geometry.handle_frame()
     offset = np.linalg.norm(demo.grasp.translation - handle.translation)
-    assert 0.05 - 1e-9 <= offset <= 0.08 + 1e-9
+    lo, hi = demo.geometry.hand_grasp.offset
+    assert lo - 1e-9 <= offset <= hi + 1e-9
     assert (handle.inv() @ demo.grasp).rotation_angle()[0] > np.deg2rad(10)
 
 
@@ -261,12 +265,32 @@ def test_task_geometry_is_in_the_specified_ranges() -> None:
         assert isinstance(drawer, DrawerGeometry)
         assert 0.22 <= drawer.pull_length <= 0.32
         assert drawer.pull_direction[0] < -0.9  # pulled towards the robot
-        box_demo = simulate("box", seed)
+        slide = simulate("slide", seed).geometry
+        assert isinstance(slide, SlideGeometry)
+        assert 0.2 <= slide.slide_length <= 0.28
+        assert abs(slide.handle_x) < 0.5 * slide.width  # the handle is on the panel
+        # the panel moves in its own plane, to the robot's left
+        track = simulate("slide", seed).truth_object.poses
+        along = np.array(slide.pose_at([0.0]).rotation[0][:, 0])
+        moved = track.translation - track.translation[0]
+        np.testing.assert_allclose(np.cross(moved, along), 0.0, atol=1e-12)
+        assert along[1] > 0.9
+        bowl = simulate("bowl", seed).geometry
+        assert isinstance(bowl, BowlGeometry)
+        assert bowl.bottom_radius < bowl.radius and bowl.rim_height < bowl.height
+        # the bowl ends on the drawer's floor, its bottom on it
+        floor = np.array(bowl.drawer_position)
+        np.testing.assert_allclose(
+            np.array(bowl.end_position) - [0, 0, 0.5 * bowl.height], floor, atol=1e-12
+        )
+        box_demo = simulate("cereal", seed)
         box = box_demo.geometry
-        assert isinstance(box, BoxGeometry)
+        assert isinstance(box, CerealGeometry)
+        # too wide across its length for a hand or a gripper, narrow across its width
+        assert box.size[0] > 0.15 and box.size[1] < 0.07
         p0, p1 = np.array(box.start_position), np.array(box.end_position)
-        assert 0.3 <= np.linalg.norm((p1 - p0)[:2]) <= 0.5
-        assert 0.2 <= p1[2] - p0[2] <= 0.35
+        assert 0.35 <= np.linalg.norm((p1 - p0)[:2]) <= 0.45
+        assert 0.2 <= p1[2] - p0[2] <= 0.3
         assert np.deg2rad(10) <= abs(box.end_yaw - box.start_yaw) <= np.deg2rad(30)
         # The carry goes over the shelf: the path rises about `clearance` above the end pose
         # (the Bezier curve's inner control points are twice that high).
@@ -329,18 +353,18 @@ def test_random_gaps_per_stream() -> None:
 
 
 def test_unknown_task_names_the_allowed_ones() -> None:
-    with pytest.raises(ValueError, match="door, drawer, box"):
+    with pytest.raises(ValueError, match="cereal, bowl, door, drawer, slide"):
         simulate("window")
 
 
 @pytest.mark.parametrize("gap", [0.0, -0.5, 3.2, 10.0, float("nan")])
 def test_impossible_forced_gap(gap: float) -> None:
-    demo = simulate("box", 0)
+    demo = simulate("cereal", 0)
     m0, m1 = _segment(demo, "manipulation")
     if gap == 3.2 and gap <= m1 - m0 - 0.4:
         pytest.skip("manipulation long enough for this gap")
     with pytest.raises(ValueError, match="hand_gap_in_manipulation"):
-        simulate("box", 0, hand_gap_in_manipulation=gap)
+        simulate("cereal", 0, hand_gap_in_manipulation=gap)
 
 
 def test_gap_just_too_long_for_this_seed() -> None:

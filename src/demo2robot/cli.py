@@ -5,6 +5,7 @@ Known bad input ends a command with one line on stderr and exit code 2 (see ``DE
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
@@ -400,13 +401,17 @@ def generate_cmd(
 @app.command("demonstrate")
 @_guard
 def demonstrate_cmd(
-    task: Annotated[str, typer.Option("--task", help="door, drawer or box.")],
+    task: Annotated[str, typer.Option("--task", help="cereal, bowl, door, drawer or slide.")],
     out: Annotated[Path, typer.Option("--output", "-o", help="Folder of demonstrations.")],
     count: Annotated[int, typer.Option("-n", help="How many demonstrations.")] = 5,
     seed: Annotated[int, typer.Option(help="Random seed of the first; the rest follow.")] = 0,
+    hand_gap: Annotated[
+        float, typer.Option(help="Seconds of each manipulation the hand is occluded (0: none).")
+    ] = 1.0,
 ) -> None:
     """Write N simulated demonstrations of one object (the object of the first seed), each a
-    folder of raw tracker files with the truth beside them, plus the object's mesh."""
+    folder of raw tracker files with the truth beside them, plus the object's mesh: the data
+    the experiments learn from."""
     from demo2robot.io.outputs import atomic_directory
     from demo2robot.sim import TASKS, write_demonstrations
     from demo2robot.sim.meshes import object_mesh
@@ -415,9 +420,15 @@ def demonstrate_cmd(
         raise InputError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
     if count < 1:
         raise InputError(f"-n must be at least 1, got {count}")
-    with atomic_directory(out) as tmp:
-        geometry, _ = write_demonstrations(task, tmp, range(seed, seed + count))
-        object_mesh(geometry).export(tmp / f"{task}.stl")
+    if not hand_gap >= 0:
+        raise InputError(f"--hand-gap must be at least 0, got {hand_gap}")
+    try:
+        with atomic_directory(out) as tmp:
+            seeds = range(seed, seed + count)
+            geometry, _ = write_demonstrations(task, tmp, seeds, hand_gap=hand_gap or None)
+            object_mesh(geometry).export(tmp / f"{task}.stl")
+    except ValueError as exc:  # a gap longer than a demonstration's manipulation
+        raise InputError(str(exc)) from None
     typer.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
 
 
@@ -425,36 +436,86 @@ def demonstrate_cmd(
 @_guard
 def experiment_cmd(
     out: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
-    quick: Annotated[bool, typer.Option(help="Two demonstrations, one execution each.")] = False,
+    quick: Annotated[
+        bool, typer.Option(help="Cereal and slide only, two demonstrations, one execution.")
+    ] = False,
+    tasks: Annotated[
+        str | None, typer.Option(help="Comma-separated tasks (default: all five).")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    snapshots: Annotated[
+        bool, typer.Option(help="Render pictures of the executions (needs EGL).")
+    ] = True,
+    restart: Annotated[
+        bool, typer.Option(help="Discard the progress of an interrupted run.")
+    ] = False,
 ) -> None:
-    """Re-run the paper's experiments in MuJoCo physics (so far: door and drawer).
+    """Re-run the paper's experiments in MuJoCo physics: success with and without the
+    approach, Table I, Fig. 7.
 
-    Writes REPORT/results.json and REPORT/README.md, all or nothing.
+    Writes REPORT/results.json, REPORT/README.md and the figures (PNG), all or nothing.
+    Finished parts are kept in a folder beside REPORT until the report is complete, so that
+    an interrupted run, started again with the same options, resumes.
     """
+    import shutil
     import time
 
-    from rich.progress import Progress
+    from demo2robot.sim.gl import use_offscreen_gl
 
-    from demo2robot.experiments import ExperimentOptions, report_markdown, run_experiments
-    from demo2robot.io.outputs import atomic_directory
+    use_offscreen_gl()  # before anything imports mujoco
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    options = (
-        ExperimentOptions(demonstrations=2, executions=1, seed=seed)
-        if quick
-        else ExperimentOptions(seed=seed)
+    from demo2robot.experiments import (
+        ExperimentOptions,
+        error_curves_figure,
+        report_markdown,
+        run_experiments,
+        total_executions,
     )
+    from demo2robot.io.outputs import atomic_directory
+    from demo2robot.sim.render import rendering_available
+
+    chosen = tuple(t.strip() for t in tasks.split(",")) if tasks else None
+    base = (
+        ExperimentOptions(tasks=("cereal", "slide"), demonstrations=2, executions=1)
+        if quick
+        else ExperimentOptions()
+    )
+    try:
+        options = dataclasses.replace(base, seed=seed, tasks=chosen or base.tasks)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    note = ""
+    if snapshots:
+        can, why = rendering_available()
+        if not can:
+            note = f"Snapshots of the executions (Fig. 5) were skipped: {why}."
+        options = dataclasses.replace(options, snapshots=can)
+    work = out.parent / f".{out.name}.progress"
+    if restart and work.exists():
+        shutil.rmtree(work)
     t0 = time.perf_counter()
-    with Progress(transient=True) as bar:
-        task = bar.add_task("experiments", total=None)
-        results = run_experiments(
-            options=options, progress=lambda what: bar.update(task, description=what)
-        )
+    columns = (*Progress.get_default_columns()[:1], BarColumn(), MofNCompleteColumn())
+    with Progress(*columns, TimeElapsedColumn(), transient=True) as bar:
+        job = bar.add_task("experiments", total=total_executions(options))
+
+        def show(what: str, done: int) -> None:
+            if what:
+                bar.update(job, description=what)
+            bar.update(job, completed=done)
+
+        results = run_experiments(options, progress=show, work=work)
     results["seconds"] = time.perf_counter() - t0
     with atomic_directory(out) as tmp:
+        if results["execution_error_mm"]:
+            error_curves_figure(results).savefig(work / "fig7.png", dpi=110)
+        figures = sorted(p.name for p in work.glob("fig*.png"))
+        for name in figures:
+            shutil.copy2(work / name, tmp / name)
         (tmp / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-        (tmp / "README.md").write_text(report_markdown(results))
-    typer.echo(report_markdown(results))
+        (tmp / "README.md").write_text(report_markdown(results, figures, note))
+    shutil.rmtree(work)
+    typer.echo(report_markdown(results, (), note))
     typer.echo(f"wrote {out}")
 
 

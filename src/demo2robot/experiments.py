@@ -1,41 +1,67 @@
-"""The paper's experiments (§VI) in MuJoCo physics, for the tasks that have a physics scene.
+"""The paper's experiments (§VI) in MuJoCo physics, on its five tasks.
 
 For each task, demonstrations of one object are simulated (the demonstrator of
-:mod:`demo2robot.sim`), learnt in several ways, and each model is executed with the object
-standing at varied poses:
+:mod:`demo2robot.sim`, the hand occluded for a while in the middle of every manipulation, as
+the paper's Fig. 2 shows it), learnt in several ways, and each model is executed with the scene
+standing at varied poses, the robot seeing the object's start pose through its tracker's noise:
 
 * ``adapted``: the approach (trajectory correction and grasp adaption) against ``unadapted``,
   learnt from the interpolated hand trajectory with the hand pose as the grasp (experiment 1);
 * ``cross_grasp``: the task executed with the hand-to-gripper offset of each task's
   adaption, and with their average (Table I);
 * ``execution_error_mm``: models from corrected and from interpolated trajectories, both with
-  grasp adaption; the distance of the executed TCP to the commanded path (Fig. 7).
+  grasp adaption; the distance of the executed TCP to the commanded path (Fig. 7), on the
+  tasks whose motion a mechanism constrains (door, drawer, slide).
 
-Every method sees the same demonstrations, the same object poses and the same physics.
+Every method sees the same demonstrations, the same object poses, the same perception noise
+and the same physics. Each finished unit of work (a method's executions on a task, a cell of
+Table I) is saved to a progress folder as it completes, so that an interrupted run resumes
+where it stopped.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
+import shutil
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from demo2robot.correct.problem import mean_pose
-from demo2robot.grasp import GripperSpec, load_gripper, object_from_mesh
+from demo2robot.grasp import GripperSpec, ObjectModel, load_gripper, object_from_mesh
+from demo2robot.io.tum import read_trajectory
 from demo2robot.pipeline import LearnedTask, learn
 from demo2robot.se3 import SE3
-from demo2robot.sim import Geometry, moved, write_demonstrations
+from demo2robot.sim import TASKS, Geometry, TrackerOptions, moved, write_demonstrations
 from demo2robot.sim.meshes import object_mesh
-from demo2robot.sim.physics import build_scene, execute, path_distance, succeeded
+from demo2robot.sim.physics import (
+    Execution,
+    build_scene,
+    error_profile,
+    execute,
+    path_distance,
+    succeeded,
+)
 
-#: the tasks with a physics scene so far
-PHYSICS_TASKS = ("door", "drawer")
+if TYPE_CHECKING:
+    import mujoco
+
+#: the tasks whose motion a mechanism constrains: Fig. 7's
+CONSTRAINED_TASKS = ("door", "drawer", "slide")
+#: (name, learnt from corrected trajectories, grasp adapted)
+METHODS = (("adapted", True, True), ("unadapted", False, False), ("interpolated", False, True))
+#: fractions of an execution at which snapshots are taken
+SNAPSHOT_AT = (0.12, 0.35, 0.6, 0.97)
+
+#: ``progress(what, done)``: a unit of work started; ``done`` executions are finished so far
+Progress = Callable[[str, int], None]
 
 
 @dataclass(frozen=True)
@@ -44,25 +70,54 @@ class ExperimentOptions:
 
     Attributes
     ----------
+    tasks : tuple of str
+        Which of :data:`demo2robot.sim.TASKS`.
     demonstrations : int
         Demonstrations learnt per task.
     executions : int
-        Executions per task and method, the object at a new pose each time.
+        Executions per task and method, the scene at a new pose each time.
     shift, turn : float
         Largest displacement (metres, in the floor plane) and turn (radians, about the
-        vertical) of the object from where it was demonstrated.
+        vertical) of the scene from where it was demonstrated.
+    hand_gap : float or None
+        Seconds of every demonstration's manipulation during which the hand is occluded.
+    look_frames : int
+        Tracker frames the robot averages to see the object's start pose before it moves
+        (one second at 30 Hz).
+    curve_points : int
+        Points of the execution error's curve over the normalised path length (Fig. 7).
+    snapshots : bool
+        Render pictures of one execution per task (needs offscreen rendering).
     seed : int
     """
 
+    tasks: tuple[str, ...] = TASKS
     demonstrations: int = 3
     executions: int = 5
     shift: float = 0.1
-    turn: float = np.deg2rad(15.0)
+    turn: float = float(np.deg2rad(15.0))
+    hand_gap: float | None = 1.0
+    look_frames: int = 30
+    curve_points: int = 50
+    snapshots: bool = False
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        unknown = [t for t in self.tasks if t not in TASKS]
+        if unknown or not self.tasks:
+            raise ValueError(f"tasks must be some of {', '.join(TASKS)}, got {self.tasks!r}")
+        if self.demonstrations < 1 or self.executions < 1 or self.look_frames < 1:
+            raise ValueError("need at least one demonstration, execution and tracker frame")
+
+    def key(self) -> str:
+        """A digest of everything that decides the results (not ``snapshots``)."""
+        record = dataclasses.asdict(self)
+        record.pop("snapshots")
+        return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def placements(options: ExperimentOptions, about: np.ndarray) -> list[SE3]:
-    """The object poses of the executions: turns about the vertical through ``about`` and
+    """The scene's poses in the executions: turns about the vertical through ``about`` and
     shifts in the floor plane, seeded."""
     rng = np.random.default_rng([options.seed, 7])
     out = []
@@ -71,6 +126,20 @@ def placements(options: ExperimentOptions, about: np.ndarray) -> list[SE3]:
         shift = np.append(rng.uniform(-options.shift, options.shift, 2), 0.0)
         out.append(SE3(turn[None], (about - turn @ about + shift)[None]))
     return out
+
+
+def perception_errors(options: ExperimentOptions, tracker: TrackerOptions | None = None) -> SE3:
+    """How wrong the robot sees the object's start pose in each execution: the mean of
+    ``options.look_frames`` tracker samples (the tracker's object noise), seeded, the same
+    for every method."""
+    t = tracker or TrackerOptions()
+    rng = np.random.default_rng([options.seed, 11])
+    errors = []
+    for _ in range(options.executions):
+        k = options.look_frames
+        R = Rotation.from_rotvec(rng.normal(0.0, t.object_noise_rad, (k, 3))).as_matrix()
+        errors.append(mean_pose(SE3(R, rng.normal(0.0, t.object_noise_m, (k, 3)))))
+    return SE3.concatenate(errors)
 
 
 @dataclass(frozen=True)
@@ -83,43 +152,56 @@ class Trial:
     travel_fraction: float
     error_mean_mm: float
     error_max_mm: float
+    #: mean execution error (mm) over equal parts of the commanded path's length
+    curve_mm: list[float] = field(default_factory=list)
+
+
+def _trial(run: Execution, options: ExperimentOptions, success: bool, travel: float) -> Trial:
+    err = path_distance(run.tcp, run.commanded.translation) * 1e3
+    _, curve = error_profile(run.tcp, run.commanded.translation, options.curve_points)
+    return Trial(
+        success=success,
+        grasped=run.grasped,
+        collided=bool(run.collisions),
+        travel_fraction=travel,
+        error_mean_mm=float(err.mean()),
+        error_max_mm=float(err.max()),
+        curve_mm=[round(float(v), 4) for v in curve * 1e3],
+    )
 
 
 @dataclass
-class TaskResults:
-    """Every trial of one task, by method."""
+class _Task:
+    """One task's object and what its methods share."""
 
-    task: str
-    trials: dict[str, list[Trial]] = field(default_factory=dict)
-    #: ``adapted``: the adapted grasp as a hand-to-gripper offset ``T_hand_tcp``; ``hand``: the
-    #: mean demonstrated ``T_object_hand``
-    grasps: dict[str, SE3] = field(default_factory=dict)
-
-    def record(self, method: str) -> dict[str, int]:
-        t = self.trials.get(method, [])
-        return {"trials": len(t), "successes": sum(x.success for x in t)}
+    name: str
+    geometry: Geometry
+    folders: list[Path]
+    model: ObjectModel
+    where: list[SE3]
+    seen: SE3
 
 
 def _run(
-    learned: LearnedTask, geometry: Geometry, where: Sequence[SE3], gripper: GripperSpec
+    learned: LearnedTask,
+    task: _Task,
+    spec: GripperSpec,
+    options: ExperimentOptions,
+    executions: int,
+    done: Callable[[], None],
+    snapshot: Callable[[Geometry], Callable[[float, Any, Any], None] | None] | None = None,
 ) -> list[Trial]:
     trials = []
-    for placement in where:
-        scene_geometry = moved(geometry, placement)
-        traj = learned.model.generate(placement @ geometry.pose_at([0.0]))
-        scene = build_scene(scene_geometry, gripper, traj.tcp[0])
-        run = execute(scene, traj, gripper)
-        err = path_distance(run.tcp, run.commanded.translation) * 1e3
-        trials.append(
-            Trial(
-                success=succeeded(run, scene),
-                grasped=run.grasped,
-                collided=bool(run.collisions),
-                travel_fraction=run.travel / scene.demonstrated_travel,
-                error_mean_mm=float(err.mean()),
-                error_max_mm=float(err.max()),
-            )
-        )
+    start = task.geometry.pose_at([0.0])
+    for i, placement in enumerate(task.where[:executions]):
+        scene_geometry = moved(task.geometry, placement)
+        traj = learned.model.generate(placement @ start @ task.seen[i])
+        scene = build_scene(scene_geometry, spec, traj.tcp[0])
+        observe = snapshot(scene_geometry) if snapshot is not None and i == 0 else None
+        run = execute(scene, traj, spec, observe=observe)
+        travel = run.travel / scene.demonstrated_travel if scene.joint else 0.0
+        trials.append(_trial(run, options, succeeded(run, scene), travel))
+        done()
     return trials
 
 
@@ -129,125 +211,354 @@ def hand_to_tcp(learned: LearnedTask) -> SE3:
     return mean_pose(learned.demonstrated).inv() @ learned.grasp.grasp
 
 
+def _pose_record(pose: SE3) -> list[float]:
+    return [*pose.translation[0].tolist(), *pose.quat_xyzw[0].tolist()]
+
+
+def _pose_from(record: Sequence[float]) -> SE3:
+    return SE3.from_pos_quat(np.asarray(record[:3]), np.asarray(record[3:]))
+
+
+class Checkpoint:
+    """Finished units of work in a folder, one JSON file each, for one set of options.
+
+    A folder left by other options is emptied first. ``folder=None`` keeps nothing.
+    """
+
+    def __init__(self, folder: Path | None, key: str) -> None:
+        self.folder = folder
+        if folder is None:
+            return
+        stamp = folder / "options.key"
+        if folder.exists() and (not stamp.exists() or stamp.read_text() != key):
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(key)
+
+    def get(self, name: str) -> Any:
+        """The saved record of a unit, or None."""
+        if self.folder is None or not (self.folder / f"{name}.json").exists():
+            return None
+        return json.loads((self.folder / f"{name}.json").read_text())
+
+    def put(self, name: str, record: Any) -> None:
+        """Save a finished unit (written whole, then renamed into place)."""
+        if self.folder is None:
+            return
+        tmp = self.folder / f".{name}.json.tmp"
+        tmp.write_text(json.dumps(record))
+        tmp.replace(self.folder / f"{name}.json")
+
+    def figure_path(self, name: str) -> Path | None:
+        """Where a figure of a unit goes (None without a folder)."""
+        return None if self.folder is None else self.folder / name
+
+
+def _methods(task: str) -> list[tuple[str, bool, bool]]:
+    return [m for m in METHODS if m[0] != "interpolated" or task in CONSTRAINED_TASKS]
+
+
+def total_executions(options: ExperimentOptions) -> int:
+    """How many executions :func:`run_experiments` makes in all (for a progress bar)."""
+    per_method = sum(len(_methods(t)) for t in options.tasks) * options.executions
+    return per_method + len(options.tasks) * (len(options.tasks) + 1)
+
+
+def _figures(task: _Task, learned: LearnedTask, spec: GripperSpec, out: Path) -> None:
+    """Figures of the approach on one task: Fig. 2 (the first demonstration), Fig. 4 (the
+    grasp adaption) and Fig. 6 (gripper paths with and without adaption)."""
+    from demo2robot.plots import grasp_figure, learn_figure, trajectories_figure
+
+    truth = read_trajectory(task.folders[0] / "truth_hand.tum")
+    figures = {
+        f"fig2_{task.name}.png": trajectories_figure(
+            learned.demonstrations[0], truth, f"{task.name}: demonstration 1 seen from above"
+        ),
+        f"fig4_{task.name}.png": grasp_figure(
+            task.model.points,
+            learned.demonstrated if learned.demonstrated is not None else learned.grasp.grasp,
+            learned.grasp.grasp,
+            spec.boxes(),
+            learned.grasp.starts,
+            f"{task.name}: grasp adaption",
+        ),
+        f"fig6_{task.name}.png": learn_figure(
+            task.model.points, learned, f"{task.name}: gripper paths"
+        ),
+    }
+    for name, fig in figures.items():
+        fig.savefig(out / name, dpi=110)
+
+
+class _Snapshots:
+    """Pictures of one execution per task, taken at :data:`SNAPSHOT_AT`."""
+
+    def __init__(self, task: str, out: Path) -> None:
+        self.task, self.out = task, out
+        self.images: list[np.ndarray] = []
+
+    def observer(self, geometry: Geometry) -> Callable[[float, Any, Any], None]:
+        from demo2robot.sim.render import Snapshotter
+
+        look_at = np.asarray(geometry.pose_at([0.0]).translation[0])
+        shooter: list[Snapshotter] = []
+        due = list(SNAPSHOT_AT)
+
+        def observe(fraction: float, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+            if not due or fraction < due[0]:
+                return
+            due.pop(0)
+            if not shooter:
+                # from behind and above the robot's base, looking along +x at the object
+                shooter.append(
+                    Snapshotter(model, look_at, distance=1.3, azimuth=20.0, elevation=-30.0)
+                )
+            self.images.append(shooter[0].capture(data))
+            if not due:
+                shooter[0].close()
+                self.save()
+
+        return observe
+
+    def save(self) -> None:
+        from demo2robot.sim.render import snapshot_figure
+
+        titles = [f"{round(100 * f)} %" for f in SNAPSHOT_AT]
+        fig = snapshot_figure(self.images, titles, f"{self.task}: the robot's execution")
+        fig.savefig(self.out / f"fig5_{self.task}.png", dpi=100)
+
+
 def run_experiments(
-    tasks: Sequence[str] = PHYSICS_TASKS,
     options: ExperimentOptions | None = None,
     gripper: str | GripperSpec = "pr2",
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
+    work: Path | None = None,
 ) -> dict[str, Any]:
-    """Run the experiments on ``tasks``; the ``results.json`` content."""
+    """Run the experiments; the ``results.json`` content.
+
+    ``work`` keeps the finished units (and the figures, PNG) so that a second call with the
+    same options resumes; without it nothing is kept and no figures are drawn.
+    """
     opt = options or ExperimentOptions()
     spec = gripper if isinstance(gripper, GripperSpec) else load_gripper(gripper)
-    say = progress or (lambda _: None)
-    results: dict[str, TaskResults] = {}
-    learnt: dict[str, tuple[Geometry, list[Path], Any, list[SE3]]] = {}
+    say = progress or (lambda what, done: None)
+    store = Checkpoint(work, opt.key())
+    finished = [0]
+
+    def done() -> None:
+        finished[0] += 1
+        say("", finished[0])
+
+    trials: dict[str, dict[str, list[Trial]]] = {}
+    offsets: dict[str, SE3] = {}
+    hands: dict[str, SE3] = {}
+    tasks: dict[str, _Task] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for task in tasks:
+        for name in opt.tasks:
             seeds = range(opt.seed, opt.seed + opt.demonstrations)
-            geometry, folders = write_demonstrations(task, tmp, seeds)
-            model = object_from_mesh(object_mesh(geometry))
+            geometry, folders = write_demonstrations(
+                name, Path(tmp) / name, seeds, hand_gap=opt.hand_gap
+            )
             centre = geometry.pose_at([0.0]).translation[0]
-            where = placements(opt, centre)
-            learnt[task] = (geometry, folders, model, where)
-            res = results[task] = TaskResults(task)
-            for method, corrected, adapted in (
-                ("adapted", True, True),
-                ("unadapted", False, False),
-                ("interpolated", False, True),
-            ):
-                say(f"{task}: {method}")
-                learned = learn(folders, model, spec, corrected=corrected, adapted=adapted)
-                res.trials[method] = _run(learned, geometry, where, spec)
+            task = tasks[name] = _Task(
+                name,
+                geometry,
+                folders,
+                object_from_mesh(object_mesh(geometry), name=name),
+                placements(opt, centre),
+                perception_errors(opt),
+            )
+            trials[name] = {}
+            for method, corrected, adapted in _methods(name):
+                unit = f"{name}-{method}"
+                saved = store.get(unit)
+                if saved is None:
+                    say(f"{name}: {method}", finished[0])
+                    learned = learn(folders, task.model, spec, corrected=corrected, adapted=adapted)
+                    shots = _Snapshots(name, work) if opt.snapshots and work else None
+                    runs = _run(
+                        learned,
+                        task,
+                        spec,
+                        opt,
+                        opt.executions,
+                        done,
+                        shots.observer if shots and method == "adapted" else None,
+                    )
+                    saved = {"trials": [dataclasses.asdict(t) for t in runs]}
+                    if method == "adapted":
+                        saved["offset"] = _pose_record(hand_to_tcp(learned))
+                        assert learned.demonstrated is not None
+                        saved["hand"] = _pose_record(mean_pose(learned.demonstrated))
+                        if work is not None:
+                            _figures(task, learned, spec, work)
+                    store.put(unit, saved)
+                else:
+                    finished[0] += len(saved["trials"])
+                trials[name][method] = [Trial(**t) for t in saved["trials"]]
                 if method == "adapted":
-                    assert learned.demonstrated is not None
-                    res.grasps["adapted"] = hand_to_tcp(learned)
-                    res.grasps["hand"] = mean_pose(learned.demonstrated)  # T_object_hand
+                    offsets[name], hands[name] = (
+                        _pose_from(saved["offset"]),
+                        _pose_from(saved["hand"]),
+                    )
         # Table I: every task with every task's hand-to-gripper offset, and their average
-        offsets = {t: results[t].grasps["adapted"] for t in tasks}
-        offsets["average"] = mean_pose(SE3.concatenate(list(offsets.values())))
+        sources = dict(offsets)
+        sources["average"] = mean_pose(SE3.concatenate(list(offsets.values())))
         cross: dict[str, dict[str, bool]] = {}
-        for task in tasks:
-            geometry, folders, model, where = learnt[task]
-            cross[task] = {}
-            for source, offset in offsets.items():
-                say(f"{task}: grasp of {source}")
-                fixed = results[task].grasps["hand"] @ offset  # this task's hand, that offset
-                learned = learn(folders, model, spec, grasp=fixed)
-                trials = _run(learned, geometry, where[:1], spec)
-                cross[task][source] = trials[0].success
+        for name, task in tasks.items():
+            cross[name] = {}
+            for source, offset in sources.items():
+                unit = f"{name}-grasp-{source}"
+                saved = store.get(unit)
+                if saved is None:
+                    say(f"{name}: grasp of {source}", finished[0])
+                    fixed = hands[name] @ offset  # this task's hand, that offset
+                    learned = learn(task.folders, task.model, spec, grasp=fixed)
+                    saved = dataclasses.asdict(_run(learned, task, spec, opt, 1, done)[0])
+                    store.put(unit, saved)
+                else:
+                    finished[0] += 1
+                cross[name][source] = bool(saved["success"])
+    return _results(opt, trials, cross)
+
+
+def _results(
+    opt: ExperimentOptions,
+    trials: dict[str, dict[str, list[Trial]]],
+    cross: dict[str, dict[str, bool]],
+) -> dict[str, Any]:
+    def record(runs: list[Trial]) -> dict[str, int]:
+        return {"trials": len(runs), "successes": sum(t.success for t in runs)}
+
+    def errors(runs: list[Trial]) -> dict[str, Any]:
+        return {
+            "mean": float(np.mean([t.error_mean_mm for t in runs])),
+            "max": float(np.max([t.error_max_mm for t in runs])),
+            "curve": np.mean([t.curve_mm for t in runs], axis=0).round(4).tolist(),
+        }
+
+    constrained = [t for t in opt.tasks if t in CONSTRAINED_TASKS]
     return {
-        "tasks": list(tasks),
-        "adapted": {t: results[t].record("adapted") for t in tasks},
-        "unadapted": {t: results[t].record("unadapted") for t in tasks},
+        "tasks": list(opt.tasks),
+        "adapted": {t: record(trials[t]["adapted"]) for t in opt.tasks},
+        "unadapted": {t: record(trials[t]["unadapted"]) for t in opt.tasks},
         "cross_grasp": cross,
         "execution_error_mm": {
             t: {
-                m: {
-                    "mean": float(np.mean([x.error_mean_mm for x in results[t].trials[key]])),
-                    "max": float(np.max([x.error_max_mm for x in results[t].trials[key]])),
-                }
-                for m, key in (("corrected", "adapted"), ("interpolated", "interpolated"))
+                "corrected": errors(trials[t]["adapted"]),
+                "interpolated": errors(trials[t]["interpolated"]),
             }
-            for t in tasks
+            for t in constrained
         },
+        "options": dataclasses.asdict(opt),
         "trials": {
-            t: {m: [dataclasses.asdict(x) for x in v] for m, v in results[t].trials.items()}
-            for t in tasks
+            t: {m: [dataclasses.asdict(x) for x in v] for m, v in trials[t].items()}
+            for t in opt.tasks
         },
     }
 
 
+def error_curves_figure(results: dict[str, Any]) -> Any:
+    """Fig. 7 from ``results.json``: the execution error over the normalised path length,
+    every execution of a method as the band, their mean as the line."""
+    from demo2robot.plots import execution_error_figure
+
+    curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    for task in results["execution_error_mm"]:
+        curves[task] = {}
+        for name, method in (("corrected", "adapted"), ("interpolated", "interpolated")):
+            runs = np.array([t["curve_mm"] for t in results["trials"][task][method]])
+            s = (np.arange(runs.shape[1]) + 0.5) / runs.shape[1]
+            curves[task][name] = (s, runs)
+    return execution_error_figure(curves, "execution error (Fig. 7)")
+
+
 #: the paper's results (§VI), for the report
 PAPER = {
-    "adapted": "5 of 5 per task (25 of 25)",
-    "unadapted": "0 of 5 per task (0 of 25)",
-    "cross_grasp": "no grasp works for every task; each task's own grasp works",
+    "adapted": 5,
+    "unadapted": 0,
+    "cross_grasp": {
+        "cereal": {"cereal": 1, "bowl": 1, "door": 0, "drawer": 1, "slide": 0, "average": 0},
+        "bowl": {"cereal": 1, "bowl": 1, "door": 0, "drawer": 1, "slide": 0, "average": 1},
+        "door": {"cereal": 1, "bowl": 0, "door": 1, "drawer": 0, "slide": 1, "average": 1},
+        "drawer": {"cereal": 1, "bowl": 1, "door": 0, "drawer": 1, "slide": 0, "average": 1},
+        "slide": {"cereal": 0, "bowl": 0, "door": 0, "drawer": 0, "slide": 1, "average": 0},
+    },
     "execution_error": "under 1 cm with correction; largest with interpolation on the Door",
 }
 
 
-def report_markdown(results: dict[str, Any]) -> str:
-    """``REPORT/README.md``: the tables beside the paper's."""
+def _mark(ok: bool) -> str:
+    return "○" if ok else "-"
+
+
+def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: str = "") -> str:
+    """``REPORT/README.md``: the tables beside the paper's, and the figures."""
     tasks = results["tasks"]
+    opts = results.get("options", {})
     lines = [
-        "# demo2robot experiments (MuJoCo)",
+        "# demo2robot: the paper's experiments in MuJoCo physics",
         "",
-        f"Tasks with a physics scene so far: {', '.join(tasks)}. "
+        f"Tasks: {', '.join(tasks)}; {opts.get('demonstrations', '?')} demonstrations per task, "
+        f"{opts.get('executions', '?')} executions per method, the scene moved by up to "
+        f"{100 * opts.get('shift', 0):.0f} cm and turned by up to "
+        f"{np.rad2deg(opts.get('turn', 0)):.0f} degrees, seed {opts.get('seed', '?')}. "
         f"Took {results.get('seconds', float('nan')):.0f} s.",
         "",
-        "## Success with and without the approach (paper: "
-        f"{PAPER['adapted']} with, {PAPER['unadapted']} without)",
+        "## 1. Success with and without the approach",
         "",
-        "| task | with correction + grasp adaption | interpolated hand, no adaption |",
-        "| --- | --- | --- |",
+        "With: trajectory correction and grasp adaption. Without: the interpolated hand "
+        "trajectory, the gripper where the hand was. Paper: 5 of 5 with, 0 of 5 without, "
+        "for every task.",
+        "",
+        "| task | with the approach | paper | without | paper |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for t in tasks:
         a, u = results["adapted"][t], results["unadapted"][t]
-        share = [f"{r['successes']} / {r['trials']}" for r in (a, u)]
-        lines.append(f"| {t} | {share[0]} | {share[1]} |")
+        lines.append(
+            f"| {t} | {a['successes']} / {a['trials']} | {PAPER['adapted']} / 5 | "
+            f"{u['successes']} / {u['trials']} | {PAPER['unadapted']} / 5 |"
+        )
     sources = list(next(iter(results["cross_grasp"].values())).keys()) if tasks else []
     lines += [
         "",
-        f"## Table I: each task with each task's hand-to-gripper offset (paper: "
-        f"{PAPER['cross_grasp']})",
+        "## 2. Table I: each task (rows) with each task's hand-to-gripper offset (columns)",
         "",
-        "| task | " + " | ".join(sources) + " |",
+        "○ success, - failure; ours, then the paper's in brackets. The diagonal is the "
+        "approach; no column should work for every task.",
+        "",
+        "| task \\ grasp | " + " | ".join(sources) + " |",
         "| --- |" + " --- |" * len(sources),
     ]
     for t in tasks:
         row = results["cross_grasp"][t]
-        lines.append(f"| {t} | " + " | ".join("yes" if row[s] else "no" for s in sources) + " |")
+        table: dict[str, dict[str, int]] = PAPER["cross_grasp"]  # type: ignore[assignment]
+        paper = table.get(t, {})
+        cells = [
+            f"{_mark(row[s])} ({_mark(bool(paper[s]))})" if s in paper else _mark(row[s])
+            for s in sources
+        ]
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        f"## Execution error, mm (paper: {PAPER['execution_error']})",
+        "## 3. Execution error (Fig. 7), mm",
+        "",
+        "Distance of every executed TCP position to the nearest point of the commanded path, "
+        f"models with grasp adaption from corrected or interpolated trajectories. Paper: "
+        f"{PAPER['execution_error']}.",
         "",
         "| task | corrected mean | corrected max | interpolated mean | interpolated max |",
         "| --- | --- | --- | --- | --- |",
     ]
-    for t in tasks:
-        e = results["execution_error_mm"][t]
+    for t, e in results["execution_error_mm"].items():
         c, i = e["corrected"], e["interpolated"]
         lines.append(
             f"| {t} | {c['mean']:.1f} | {c['max']:.1f} | {i['mean']:.1f} | {i['max']:.1f} |"
         )
+    if figures:
+        lines += ["", "## Figures", ""]
+        lines += [f"![{name}]({name})" for name in figures]
+    if note:
+        lines += ["", note]
     return "\n".join(lines) + "\n"

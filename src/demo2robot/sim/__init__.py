@@ -1,14 +1,16 @@
-"""Simulation: a simulated human demonstrator seen by a robot's trackers."""
+"""Simulation: a simulated human demonstrator seen by a robot's trackers, and the tasks' scenes."""
 
 from demo2robot.sim.demonstrator import (
     TASKS,
     TRUTH_RATE_HZ,
-    BoxGeometry,
+    BowlGeometry,
+    CerealGeometry,
     Demonstration,
     DoorGeometry,
     DrawerGeometry,
     Gap,
     Geometry,
+    SlideGeometry,
     TrackerOptions,
     moved,
     simulate,
@@ -19,12 +21,14 @@ from demo2robot.sim.demonstrator import (
 __all__ = [
     "TASKS",
     "TRUTH_RATE_HZ",
-    "BoxGeometry",
+    "BowlGeometry",
+    "CerealGeometry",
     "Demonstration",
     "DoorGeometry",
     "DrawerGeometry",
     "Gap",
     "Geometry",
+    "SlideGeometry",
     "TrackerOptions",
     "moved",
     "simulate",

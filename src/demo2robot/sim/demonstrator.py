@@ -1,7 +1,8 @@
 """A seeded kinematic simulator of a human demonstration, as a robot's trackers observe it.
 
-A human reaches for an object, manipulates it (opens a swivel door, pulls a drawer, or carries a
-box onto a shelf) and retreats. A marker on the back of the hand and a model-based object tracker
+A human reaches for an object, manipulates it (carries a cereal box onto a shelf, puts a bowl into
+an open drawer, opens a swivel door, pulls a drawer, or slides a sliding door open: the paper's
+five tasks) and retreats. A marker on the back of the hand and a model-based object tracker
 report the hand and the object pose, each on its own jittered ~30 Hz clock, with noise, a slowly
 wobbling hand marker, occlusion gaps and random quaternion sign flips. The ground truth (dense
 200 Hz poses, the true grasp and the true segments) comes with the raw streams, so that every later
@@ -26,7 +27,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,8 +43,8 @@ FloatArray = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
-#: The simulated tasks.
-TASKS = ("door", "drawer", "box")
+#: The simulated tasks (the paper's Cereal, Bowl, Door, Drawer and Slide).
+TASKS = ("cereal", "bowl", "door", "drawer", "slide")
 
 #: Rate of the dense ground-truth clock (Hz).
 TRUTH_RATE_HZ = 200.0
@@ -93,7 +94,45 @@ def _frame_from_zx(z: FloatArray, x: FloatArray) -> FloatArray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+# -- how people hold things ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class HandGrasp:
+    """How a person holds an object: where the marker on the back of the hand ends up.
+
+    Attributes
+    ----------
+    offset : tuple of 2 floats
+        Range of the marker's distance from the grasp point (metres): large for a fingertip
+        grasp of a handle, small for a wide grasp with the palm on the object.
+    roll_deg : tuple of 2 floats
+        Range of the hand's turn about the grasp point's normal (degrees), either sign.
+    tilt_deg : float
+        Largest tilt of the hand away from the normal (degrees).
+    """
+
+    offset: tuple[float, float]
+    roll_deg: tuple[float, float]
+    tilt_deg: float
+
+
+#: a fingertip grasp of a handle: the back of the hand well away from the bar, turned freely
+FINGERTIP = HandGrasp((0.05, 0.08), (20.0, 70.0), 25.0)
+#: a wide grasp, the palm flat on the object and the fingers spread across it
+WIDE = HandGrasp((0.03, 0.045), (0.0, 12.0), 10.0)
+#: a bowl held by its rim, the palm over the rim
+RIM = HandGrasp((0.035, 0.05), (0.0, 15.0), 15.0)
+
+
 # -- task geometry ------------------------------------------------------------------------------
+
+
+def _linear_poses(position: Vec3, quat_xyzw: Quat, length: float, u: FloatArray) -> SE3:
+    """Poses moved ``u * length`` along their own +x from ``position`` (drawer, slide)."""
+    R = Rotation.from_quat(quat_xyzw).as_matrix()
+    p = np.asarray(position) + np.outer(u * length, R[:, 0])
+    return SE3(np.tile(R, (len(u), 1, 1)), p)
 
 
 @dataclass(frozen=True)
@@ -142,6 +181,8 @@ class DoorGeometry:
     handle_standoff: float
     handle_length: float
     opening_angle: float
+
+    hand_grasp: ClassVar[HandGrasp] = FINGERTIP
 
     def pose_at(self, u: ArrayLike) -> SE3:
         """Panel poses ``T_world_door`` at path parameters ``u`` (0 closed, 1 fully opened).
@@ -207,6 +248,8 @@ class DrawerGeometry:
     handle_length: float
     pull_length: float
 
+    hand_grasp: ClassVar[HandGrasp] = FINGERTIP
+
     @property
     def pull_direction(self) -> Vec3:
         """Unit pull direction in the world (the drawer frame's +x)."""
@@ -224,9 +267,7 @@ class DrawerGeometry:
         SE3, length n
         """
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
-        R = Rotation.from_quat(self.quat_xyzw).as_matrix()
-        p = np.asarray(self.closed_position) + np.outer(u * self.pull_length, R[:, 0])
-        return SE3(np.tile(R, (len(u), 1, 1)), p)
+        return _linear_poses(self.closed_position, self.quat_xyzw, self.pull_length, u)
 
     def handle_frame(self) -> SE3:
         """Grasp-point frame ``T_drawer_handle``: origin on the bar, +z out of the front and
@@ -237,56 +278,49 @@ class DrawerGeometry:
 
 
 @dataclass(frozen=True)
-class BoxGeometry:
-    """A box picked from a table and set down on a higher shelf; the object frame is the box.
+class SlideGeometry:
+    """A sliding door pushed sideways in its own plane; the object frame is the panel.
 
-    The box frame has its origin at the box's centre and its axes along the box's edges, +z up.
-    The box is lifted, carried and lowered along a cubic Bezier curve that leaves the table
-    straight up and comes down onto the shelf from ``clearance`` above its final pose, turning by
-    ``end_yaw − start_yaw`` about the vertical on the way.
+    The panel frame has its origin at the centre of the panel, +x along the panel in the
+    opening direction, +y the panel normal on the handle side (towards the robot), +z up.
 
     Attributes
     ----------
-    size : tuple of 3 floats
-        Box edge lengths along its x, y, z, metres.
-    start_position : tuple of 3 floats
-        World position of the box's centre standing on the table, metres.
-    start_yaw : float
-        Box heading on the table (rotation about world +z), radians.
-    end_position : tuple of 3 floats
-        World position of the box's centre standing on the shelf, metres.
-    end_yaw : float
-        Box heading on the shelf, radians.
-    clearance : float
-        Height of the carry above the final pose (the via-point), metres.
-    table_height : float
-        Height of the table's top surface (world z), metres.
-    shelf_position : tuple of 3 floats
-        Centre of the shelf board's top surface, metres.
-    shelf_size : tuple of 3 floats
-        Shelf board size (x, y, thickness), axis-aligned with the box's final heading, metres.
+    closed_position : tuple of 3 floats
+        World position of the panel frame when the door is closed, metres.
+    quat_xyzw : tuple of 4 floats
+        Orientation of the panel frame (constant), xyzw.
+    width, height, thickness : float
+        Panel size along its x, z and y axes, metres.
+    handle_x, handle_z : float
+        Position of the handle bar's centre on the panel, in the panel frame, metres.
+    handle_standoff : float
+        Distance of the (vertical) handle bar's axis from the panel's mid-plane, metres.
+    handle_length : float
+        Length of the handle bar, metres: short, so that only a precise grasp fits between
+        its posts.
+    handle_radius : float
+        Radius of the handle bar, metres.
+    slide_length : float
+        How far the demonstrator slides the door open, metres.
     """
 
-    size: Vec3
-    start_position: Vec3
-    start_yaw: float
-    end_position: Vec3
-    end_yaw: float
-    clearance: float
-    table_height: float
-    shelf_position: Vec3
-    shelf_size: Vec3
+    closed_position: Vec3
+    quat_xyzw: Quat
+    width: float
+    height: float
+    thickness: float
+    handle_x: float
+    handle_z: float
+    handle_standoff: float
+    handle_length: float
+    handle_radius: float
+    slide_length: float
 
-    def start_pose(self) -> SE3:
-        """``T_world_box`` on the table, length 1."""
-        return self.pose_at([0.0])
-
-    def end_pose(self) -> SE3:
-        """``T_world_box`` on the shelf, length 1."""
-        return self.pose_at([1.0])
+    hand_grasp: ClassVar[HandGrasp] = FINGERTIP
 
     def pose_at(self, u: ArrayLike) -> SE3:
-        """Box poses ``T_world_box`` at path parameters ``u`` (0 on the table, 1 on the shelf).
+        """Panel poses ``T_world_panel`` at path parameters ``u`` (0 closed, 1 slid open).
 
         Parameters
         ----------
@@ -297,8 +331,70 @@ class BoxGeometry:
         SE3, length n
         """
         u = np.atleast_1d(np.asarray(u, dtype=np.float64))
-        # a cubic Bezier curve: straight up off the table, over the shelf, straight down onto
-        # it, parametrised by arc length so that a minimum-jerk u(t) moves the box with a
+        return _linear_poses(self.closed_position, self.quat_xyzw, self.slide_length, u)
+
+    def handle_frame(self) -> SE3:
+        """Grasp-point frame ``T_panel_handle``: origin on the bar, +z out of the panel, +x along
+        the bar (up). Length 1."""
+        R = _frame_from_zx(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+        return SE3(R, np.array([self.handle_x, self.handle_standoff, self.handle_z]))
+
+
+@dataclass(frozen=True)
+class _Carry:
+    """An object picked up from a table and set down elsewhere; the object frame is the
+    object's, +z up.
+
+    The object is lifted, carried and lowered along a cubic Bezier curve that leaves the table
+    straight up and comes down onto its target from ``clearance`` above its final pose,
+    turning by ``end_yaw − start_yaw`` about the vertical on the way.
+
+    Attributes
+    ----------
+    start_position : tuple of 3 floats
+        World position of the object's frame standing on the table, metres.
+    start_yaw : float
+        Object heading on the table (rotation about world +z), radians.
+    end_position : tuple of 3 floats
+        World position of the object's frame at its target, metres.
+    end_yaw : float
+        Object heading at its target, radians.
+    clearance : float
+        Height of the carry above the final pose (the via-point), metres.
+    table_height : float
+        Height of the table's top surface (world z), metres.
+    """
+
+    start_position: Vec3
+    start_yaw: float
+    end_position: Vec3
+    end_yaw: float
+    clearance: float
+    table_height: float
+
+    def start_pose(self) -> SE3:
+        """``T_world_object`` on the table, length 1."""
+        return self.pose_at([0.0])
+
+    def end_pose(self) -> SE3:
+        """``T_world_object`` at the target, length 1."""
+        return self.pose_at([1.0])
+
+    def pose_at(self, u: ArrayLike) -> SE3:
+        """Object poses ``T_world_object`` at path parameters ``u`` (0 on the table, 1 at the
+        target).
+
+        Parameters
+        ----------
+        u : array-like, shape (n,)
+
+        Returns
+        -------
+        SE3, length n
+        """
+        u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        # a cubic Bezier curve: straight up off the table, over the target, straight down onto
+        # it, parametrised by arc length so that a minimum-jerk u(t) moves the object with a
         # minimum-jerk speed profile along its path, as people move objects (Flash & Hogan)
         dense = np.linspace(0.0, 1.0, 513)
         curve = self._bezier(dense)
@@ -312,8 +408,8 @@ class BoxGeometry:
         p0 = np.asarray(self.start_position)
         p3 = np.asarray(self.end_position)
         # inner control points twice the clearance up: the curve then peaks about `clearance`
-        # above the shelf pose
-        p1 = p0 + np.array([0.0, 0.0, p3[2] - p0[2] + 2.0 * self.clearance])
+        # above the target pose
+        p1 = p0 + np.array([0.0, 0.0, max(p3[2] - p0[2], 0.0) + 2.0 * self.clearance])
         p2 = p3 + np.array([0.0, 0.0, 2.0 * self.clearance])
         v = 1.0 - b
         return (
@@ -323,36 +419,137 @@ class BoxGeometry:
             + np.outer(b**3, p3)
         )
 
+
+@dataclass(frozen=True)
+class CerealGeometry(_Carry):
+    """A cereal box carried from a table onto a higher shelf (see :class:`_Carry`).
+
+    The box frame has its origin at the box's centre and its axes along its edges: +x its
+    length, pointing at the person (the box stands with a narrow face to the front), +y its
+    width, +z up. The person holds it by the front face, the palm on it and thumb and fingers
+    spread across the box's width on its sides.
+
+    Attributes
+    ----------
+    size : tuple of 3 floats
+        Box edge lengths along its x, y, z, metres.
+    grasp_height : float
+        Height of the grasp point above the box's centre, metres.
+    shelf_position : tuple of 3 floats
+        Centre of the shelf board's top surface, metres.
+    shelf_size : tuple of 3 floats
+        Shelf board size (x, y, thickness), axis-aligned with the box's final heading, metres.
+    """
+
+    size: Vec3
+    grasp_height: float
+    shelf_position: Vec3
+    shelf_size: Vec3
+
+    hand_grasp: ClassVar[HandGrasp] = WIDE
+
     def handle_frame(self) -> SE3:
-        """Grasp-point frame ``T_box_handle``: the centre of the top face, +z up, +x along the
-        box's x. Length 1."""
-        return SE3(np.eye(3), np.array([0.0, 0.0, 0.5 * self.size[2]]))
+        """Grasp-point frame ``T_box_handle``: on the front face (+x), +z out of it, +x up, y
+        across the box's width. Length 1."""
+        R = _frame_from_zx(np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+        return SE3(R, np.array([0.5 * self.size[0], 0.0, self.grasp_height]))
+
+
+@dataclass(frozen=True)
+class BowlGeometry(_Carry):
+    """A bowl carried from a table into an open drawer (see :class:`_Carry`).
+
+    The bowl frame has its origin on the bowl's axis at half its height, +z up, +x towards the
+    person. The person holds it by the rim nearest to them, the palm over the rim.
+
+    Attributes
+    ----------
+    radius : float
+        Outer radius of the rim, metres.
+    bottom_radius : float
+        Outer radius of the flat bottom, metres.
+    height : float
+        Height of the bowl, metres.
+    rim_height : float
+        Height of the upright band of wall under the rim, metres; below it the wall slopes
+        in to the bottom.
+    wall : float
+        Wall thickness, metres.
+    drawer_position : tuple of 3 floats
+        Centre of the open drawer's floor (its top surface), metres.
+    drawer_yaw : float
+        Heading of the drawer (rotation about world +z), radians.
+    drawer_inner : tuple of 2 floats
+        Inner length and width of the drawer, metres.
+    drawer_wall_height : float
+        Height of the drawer's walls above its floor, metres.
+    """
+
+    radius: float
+    bottom_radius: float
+    height: float
+    rim_height: float
+    wall: float
+    drawer_position: Vec3
+    drawer_yaw: float
+    drawer_inner: tuple[float, float]
+    drawer_wall_height: float
+
+    hand_grasp: ClassVar[HandGrasp] = RIM
+
+    def handle_frame(self) -> SE3:
+        """Grasp-point frame ``T_bowl_handle``: the top of the rim nearest the person (+x),
+        +z up, +x along the rim, y across the wall. Length 1."""
+        R = _frame_from_zx(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]))
+        return SE3(R, np.array([self.radius - 0.5 * self.wall, 0.0, 0.5 * self.height]))
 
 
 #: Any task geometry.
-Geometry = DoorGeometry | DrawerGeometry | BoxGeometry
+Geometry = CerealGeometry | BowlGeometry | DoorGeometry | DrawerGeometry | SlideGeometry
 
 
 def moved(geometry: Geometry, placement: SE3) -> Geometry:
-    """The scene with its object moved by ``placement`` (a motion of the world frame, length 1):
-    the door's hinge, the drawer's closed pose, or the box's start pose."""
+    """The scene moved by ``placement`` (a motion of the world frame, length 1) with
+    everything in it: the door's hinge, the drawer's or the sliding door's closed pose, or a
+    carried object's start and target with the table, shelf or drawer. Carry scenes move only
+    by turns about the vertical."""
     R = placement.rotation[0]
+
+    def at(point: Vec3) -> Vec3:
+        return _vec(placement.act(np.asarray(point))[0])
+
+    def turned(quat: Quat) -> Quat:
+        return _quat(R @ Rotation.from_quat(quat).as_matrix())
+
     if isinstance(geometry, DoorGeometry):
-        closed = R @ Rotation.from_quat(geometry.closed_quat_xyzw).as_matrix()
         return dataclasses.replace(
             geometry,
-            hinge_position=_vec(placement.act(np.asarray(geometry.hinge_position))[0]),
+            hinge_position=at(geometry.hinge_position),
             hinge_axis=_vec(R @ np.asarray(geometry.hinge_axis)),
-            closed_quat_xyzw=_quat(closed),
+            closed_quat_xyzw=turned(geometry.closed_quat_xyzw),
         )
-    if isinstance(geometry, DrawerGeometry):
-        q = R @ Rotation.from_quat(geometry.quat_xyzw).as_matrix()
+    if isinstance(geometry, DrawerGeometry | SlideGeometry):
         return dataclasses.replace(
             geometry,
-            closed_position=_vec(placement.act(np.asarray(geometry.closed_position))[0]),
-            quat_xyzw=_quat(q),
+            closed_position=at(geometry.closed_position),
+            quat_xyzw=turned(geometry.quat_xyzw),
         )
-    raise TypeError(f"moving a {type(geometry).__name__} is not supported")
+    if not np.allclose(R[:, 2], [0.0, 0.0, 1.0], atol=1e-9):
+        raise ValueError("a carry scene moves only by turns about the vertical")
+    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    out = dataclasses.replace(
+        geometry,
+        start_position=at(geometry.start_position),
+        start_yaw=geometry.start_yaw + yaw,
+        end_position=at(geometry.end_position),
+        end_yaw=geometry.end_yaw + yaw,
+        table_height=geometry.table_height + float(placement.translation[0, 2]),
+    )
+    if isinstance(out, CerealGeometry):
+        return dataclasses.replace(out, shelf_position=at(out.shelf_position))
+    return dataclasses.replace(
+        out, drawer_position=at(out.drawer_position), drawer_yaw=out.drawer_yaw + yaw
+    )
 
 
 def _sample_door(rng: np.random.Generator) -> DoorGeometry:
@@ -389,39 +586,101 @@ def _sample_drawer(rng: np.random.Generator) -> DrawerGeometry:
     )
 
 
-def _sample_box(rng: np.random.Generator) -> BoxGeometry:
-    size = np.array([rng.uniform(0.15, 0.25), rng.uniform(0.12, 0.2), rng.uniform(0.1, 0.18)])
-    table = rng.uniform(-0.3, -0.2)
-    start = np.array([rng.uniform(0.6, 0.8), rng.uniform(-0.3, -0.1), table + 0.5 * size[2]])
+def _sample_slide(rng: np.random.Generator) -> SlideGeometry:
+    width = rng.uniform(0.4, 0.5)
+    height = rng.uniform(0.5, 0.65)
+    # the panel faces the robot (its +y towards -x of the world) and opens to the robot's left
+    closed = _rot_z(0.5 * np.pi + np.deg2rad(rng.uniform(-10.0, 10.0)))[0]
+    return SlideGeometry(
+        closed_position=_vec([rng.uniform(0.75, 0.9), rng.uniform(-0.25, -0.05), 0.0]),
+        quat_xyzw=_quat(closed),
+        width=width,
+        height=height,
+        thickness=0.015,
+        handle_x=-0.5 * width + rng.uniform(0.06, 0.08),
+        handle_z=rng.uniform(-0.05, 0.05),
+        handle_standoff=rng.uniform(0.032, 0.036),
+        handle_length=0.08,
+        handle_radius=0.007,
+        slide_length=rng.uniform(0.2, 0.28),
+    )
+
+
+def _carry_path(
+    rng: np.random.Generator, start: FloatArray, carry: float, rise: float
+) -> tuple[FloatArray, float, float]:
+    """Where a carry to the robot's left ends (the object's frame), and the start and end
+    yaws: the object's +x faces the robot at the start, within 20 degrees."""
     heading = 0.5 * np.pi + np.deg2rad(rng.uniform(-30.0, 30.0))
-    carry = rng.uniform(0.3, 0.5)
-    lift = rng.uniform(0.2, 0.35)
-    end = start + np.array([carry * np.cos(heading), carry * np.sin(heading), lift])
-    start_yaw = np.deg2rad(rng.uniform(-20.0, 20.0))
+    end = start + np.array([carry * np.cos(heading), carry * np.sin(heading), rise])
+    start_yaw = np.pi + np.deg2rad(rng.uniform(-20.0, 20.0))
     turn = np.deg2rad(rng.uniform(10.0, 30.0)) * rng.choice([-1.0, 1.0])
-    side = float(max(size[0], size[1])) + 0.04
-    return BoxGeometry(
-        size=_vec(size),
+    return end, float(start_yaw), float(start_yaw + turn)
+
+
+def _sample_cereal(rng: np.random.Generator) -> CerealGeometry:
+    size = np.array([rng.uniform(0.17, 0.21), rng.uniform(0.055, 0.065), rng.uniform(0.25, 0.3)])
+    table = rng.uniform(-0.3, -0.2)
+    start = np.array([rng.uniform(0.6, 0.7), rng.uniform(-0.25, -0.1), table + 0.5 * size[2]])
+    end, start_yaw, end_yaw = _carry_path(
+        rng, start, rng.uniform(0.35, 0.45), rng.uniform(0.2, 0.3)
+    )
+    side = float(size.max()) + 0.06
+    return CerealGeometry(
         start_position=_vec(start),
-        start_yaw=float(start_yaw),
+        start_yaw=start_yaw,
         end_position=_vec(end),
-        end_yaw=float(start_yaw + turn),
+        end_yaw=end_yaw,
         clearance=rng.uniform(0.03, 0.06),
         table_height=float(table),
+        size=_vec(size),
+        grasp_height=float(rng.uniform(0.1, 0.25) * size[2]),
         shelf_position=_vec(end - [0.0, 0.0, 0.5 * size[2]]),
         shelf_size=(side, side, 0.02),
     )
 
 
+def _sample_bowl(rng: np.random.Generator) -> BowlGeometry:
+    radius = rng.uniform(0.075, 0.085)
+    height = rng.uniform(0.07, 0.08)
+    table = rng.uniform(-0.3, -0.2)
+    start = np.array([rng.uniform(0.55, 0.65), rng.uniform(-0.25, -0.1), table + 0.5 * height])
+    # the open drawer stands a little lower than the table, to the robot's left
+    drop = rng.uniform(0.0, 0.05)
+    end, start_yaw, end_yaw = _carry_path(rng, start, rng.uniform(0.47, 0.55), -drop)
+    wall_height = 0.08
+    return BowlGeometry(
+        start_position=_vec(start),
+        start_yaw=start_yaw,
+        end_position=_vec(end),
+        end_yaw=end_yaw,
+        clearance=wall_height + rng.uniform(0.04, 0.06),
+        table_height=float(table),
+        radius=radius,
+        bottom_radius=0.6 * radius,
+        height=height,
+        rim_height=0.04,
+        wall=0.006,
+        drawer_position=_vec(end - [0.0, 0.0, 0.5 * height]),
+        drawer_yaw=float(rng.uniform(-0.2, 0.2)),
+        drawer_inner=(0.36, 0.4),
+        drawer_wall_height=wall_height,
+    )
+
+
 _SAMPLERS: dict[str, Callable[[np.random.Generator], Geometry]] = {
+    "cereal": _sample_cereal,
+    "bowl": _sample_bowl,
     "door": _sample_door,
     "drawer": _sample_drawer,
-    "box": _sample_box,
+    "slide": _sample_slide,
 }
 _GEOMETRY_OF_TASK: dict[str, type] = {
+    "cereal": CerealGeometry,
+    "bowl": BowlGeometry,
     "door": DoorGeometry,
     "drawer": DrawerGeometry,
-    "box": BoxGeometry,
+    "slide": SlideGeometry,
 }
 
 
@@ -569,7 +828,7 @@ class Demonstration:
         moves, ``retreat`` after.
     gaps : tuple of Gap
         The occlusion intervals of both streams, sorted by start.
-    geometry : DoorGeometry, DrawerGeometry or BoxGeometry
+    geometry : Geometry
         The task's scene, in the world frame (the numbers a physics scene is built from).
     seed : int
         The seed the demonstration was simulated with.
@@ -699,14 +958,16 @@ def _random_unit(rng: np.random.Generator) -> FloatArray:
 _MARKER_AXES = SE3(Rotation.from_euler("x", np.pi).as_matrix()[None], np.zeros((1, 3)))
 
 
-def _sample_grasp(rng: np.random.Generator, handle: SE3) -> SE3:
-    """``T_object_hand``: the marker on the back of a hand holding the handle, its z axis
-    pointing into the palm (the hand's approach direction), its y roughly across the
-    handle."""
+def _sample_grasp(rng: np.random.Generator, handle: SE3, style: HandGrasp) -> SE3:
+    """``T_object_hand``: the marker on the back of a hand holding the object at ``handle``
+    in the ``style`` of grasp, its z axis pointing into the palm (the hand's approach
+    direction), its y roughly across the handle."""
     tilt_axis = np.array([*_unit(rng.normal(size=2)), 0.0])
-    tilt = Rotation.from_rotvec(tilt_axis * np.deg2rad(rng.uniform(0.0, 25.0))).as_matrix()
-    offset = tilt[:, 2] * rng.uniform(0.05, 0.08)  # away from the handle, in the handle frame
-    roll = np.deg2rad(rng.uniform(20.0, 70.0)) * rng.choice([-1.0, 1.0])
+    tilt = Rotation.from_rotvec(tilt_axis * np.deg2rad(rng.uniform(0.0, style.tilt_deg)))
+    tilt_matrix = tilt.as_matrix()
+    # away from the handle, in the handle frame
+    offset = tilt_matrix[:, 2] * rng.uniform(*style.offset)
+    roll = np.deg2rad(rng.uniform(*style.roll_deg)) * rng.choice([-1.0, 1.0])
     angles = [roll, rng.uniform(-0.35, 0.35), rng.uniform(-0.35, 0.35)]
     R = Rotation.from_euler("ZXY", angles).as_matrix()
     return handle @ SE3(R, offset) @ _MARKER_AXES
@@ -746,7 +1007,7 @@ def _sample_motion(
         durations = durations * (duration / durations.sum())
     phases = np.concatenate([[0.0], np.cumsum(durations)])
     handle = geometry.handle_frame()
-    grasp = _sample_grasp(rng, handle)
+    grasp = _sample_grasp(rng, handle, geometry.hand_grasp)
     start = geometry.pose_at([0.0])
     end = geometry.pose_at([1.0])
     hand0, hand1 = start @ grasp, end @ grasp
@@ -850,8 +1111,9 @@ def simulate(
 
     Parameters
     ----------
-    task : {"door", "drawer", "box"}
-        What the human does: open a swivel door, pull a drawer, or carry a box onto a shelf.
+    task : {"cereal", "bowl", "door", "drawer", "slide"}
+        What the human does: carry a cereal box onto a shelf, put a bowl into an open drawer,
+        open a swivel door, pull a drawer open, or slide a sliding door open.
     seed : int, default 0
         Seeds ``numpy.random.default_rng``; the same seed and options give identical arrays.
     tracker : TrackerOptions, optional
@@ -859,7 +1121,7 @@ def simulate(
     hand_gap_in_manipulation : float, optional
         If given, the hand stream misses this many seconds centred in the manipulation segment
         (in addition to the random gaps, which never overlap it).
-    geometry : DoorGeometry, DrawerGeometry or BoxGeometry, optional
+    geometry : Geometry, optional
         The scene to demonstrate in, instead of one drawn from ``seed``: several
         demonstrations of one object (the seed still draws the motion, grasp and tracker).
     duration : float, optional
@@ -1019,11 +1281,16 @@ def write_demonstration(demo: Demonstration, folder: str | Path) -> None:
 
 
 def write_demonstrations(
-    task: str, folder: str | Path, seeds: Sequence[int], duration: float | None = None
+    task: str,
+    folder: str | Path,
+    seeds: Sequence[int],
+    duration: float | None = None,
+    hand_gap: float | None = None,
 ) -> tuple[Geometry, list[Path]]:
     """Demonstrations of one object written into ``folder``: the object of the first seed,
-    one demonstration per seed (:func:`simulate`), each in a folder ``{task}{index:02d}``
-    (:func:`write_demonstration`).
+    one demonstration per seed (:func:`simulate`, with ``hand_gap`` seconds of the hand
+    occluded in the middle of the manipulation if given), each in a folder
+    ``{task}{index:02d}`` (:func:`write_demonstration`).
 
     Returns
     -------
@@ -1038,6 +1305,9 @@ def write_demonstrations(
     for index, seed in enumerate(seeds):
         out = Path(folder) / f"{task}{index:02d}"
         out.mkdir(parents=True)
-        write_demonstration(simulate(task, seed, geometry=geometry, duration=duration), out)
+        demo = simulate(
+            task, seed, geometry=geometry, duration=duration, hand_gap_in_manipulation=hand_gap
+        )
+        write_demonstration(demo, out)
         folders.append(out)
     return geometry, folders

@@ -1,9 +1,11 @@
-"""Triangle meshes of the simulated tasks' objects, in their tracked object frames.
+"""The simulated tasks' objects and furniture as primitives, and the objects as triangle meshes.
 
 The demonstrator (:mod:`demo2robot.sim.demonstrator`) describes each scene by numbers; grasp
-adaption needs the object's surface. These meshes are built from the same numbers: the door
-panel with its vertical handle bar on two posts, the drawer body with its horizontal bar, the
-box.
+adaption needs the object's surface and physics needs its shape. Both are built from one list of
+primitives per object (:func:`object_parts`), in its tracked object frame: the door panel and the
+sliding door with a vertical handle bar on two posts, the drawer body with its horizontal bar, the
+cereal box, the bowl (a flat bottom and a ring of wall plates). :func:`furniture` gives what the
+carried objects stand on, in the world frame: the table, the shelf, the open drawer.
 """
 
 from __future__ import annotations
@@ -13,103 +15,229 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
-from demo2robot.sim.demonstrator import BoxGeometry, DoorGeometry, DrawerGeometry, Geometry
+from demo2robot.sim.demonstrator import (
+    BowlGeometry,
+    CerealGeometry,
+    DoorGeometry,
+    DrawerGeometry,
+    Geometry,
+    SlideGeometry,
+)
 
 FloatArray = NDArray[np.float64]
 
-#: radius of the handle bars, metres
+#: radius of the door's and the drawer's handle bars, metres
 BAR_RADIUS = 0.01
 #: side of the square posts that hold a bar, metres
 POST_SIZE = 0.015
+#: plates in the ring of a bowl's wall
+BOWL_PLATES = 24
+#: table top around a carried object's start: size (x, y) and thickness, metres
+TABLE_SIZE = (0.36, 0.36, 0.04)
+#: thickness of the open drawer's floor and walls, metres
+DRAWER_BOARD = 0.015
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """A box primitive: ``centre`` and ``half`` extents along the axes of ``rotation``."""
+
+    name: str
+    centre: FloatArray
+    half: FloatArray
+    rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+
+
+@dataclass(frozen=True, eq=False)
+class Rod:
+    """A cylinder of ``radius`` from ``a`` to ``b``; in physics a capsule (a bar, whose rounded
+    ends lie inside its posts) unless ``capsule`` is false (a flat disc)."""
+
+    name: str
+    a: FloatArray
+    b: FloatArray
+    radius: float
+    capsule: bool = True
+
+
+Primitive = Box | Rod
 
 
 @dataclass(frozen=True, eq=False)
 class Parts:
-    """The primitives of an object, in its object frame: what both its mesh and its physics
-    scene are built from.
+    """The primitives of an object, in its object frame.
 
     Attributes
     ----------
     name : str
-        Of the body box: ``door_panel``, ``drawer_body`` or ``box``.
-    extents : ndarray, shape (3,)
-        Size of the body box (the panel, the drawer, the box), centred on the origin.
-    bar : tuple of ndarray, shape (3,) each, or None
-        The end points of the handle bar's axis (radius :data:`BAR_RADIUS`).
-    posts : list of (centre, half extents)
-        The boxes that hold the bar, reaching back to the face it stands on.
+        The object's name: ``cereal_box``, ``bowl``, ``door_panel``, ``drawer_body`` or
+        ``slide_panel``; its main primitive has this name.
+    primitives : list of Box or Rod
+        Names starting with ``handle`` are the handle (bar and posts).
     """
 
     name: str
-    extents: FloatArray
-    bar: tuple[FloatArray, FloatArray] | None = None
-    posts: list[tuple[FloatArray, FloatArray]] = field(default_factory=list)
+    primitives: list[Primitive]
+
+    @property
+    def handle(self) -> bool:
+        """Whether the object has a handle (then only the handle may be touched)."""
+        return any(p.name.startswith("handle") for p in self.primitives)
 
 
 def _handle(
-    parts: Parts,
     centre: FloatArray,
     along: FloatArray,
     out: FloatArray,
     length: float,
     standoff: float,
-) -> Parts:
-    """``parts`` with a bar of ``length`` centred at ``centre`` along the unit ``along``, on two
-    posts that reach back ``standoff`` along ``-out``."""
+    radius: float,
+) -> list[Primitive]:
+    """A bar of ``length`` centred at ``centre`` along the unit ``along``, on two posts that
+    reach back ``standoff`` along ``-out`` to the face it stands on."""
     half = 0.5 * length * along
-    posts = []
-    for end in (-1.0, 1.0):
+    parts: list[Primitive] = [Rod("handle_bar", centre - half, centre + half, radius)]
+    for k, end in enumerate((-1.0, 1.0)):
         size = np.full(3, POST_SIZE / 2)
         size[int(np.argmax(np.abs(out)))] = standoff / 2
         at = centre + end * (0.5 * length - POST_SIZE) * along - 0.5 * standoff * out
-        posts.append((at, size))
-    return Parts(parts.name, parts.extents, (centre - half, centre + half), posts)
+        parts.append(Box(f"handle_post{k}", at, size))
+    return parts
+
+
+def _bowl(g: BowlGeometry) -> list[Primitive]:
+    """A flat bottom, a ring of plates leaning out from it, and on those an upright ring of
+    plates up to the rim."""
+    h, w = g.height, g.wall
+    bottom = Rod(
+        "bowl",
+        np.array([0.0, 0.0, -0.5 * h]),
+        np.array([0.0, 0.0, -0.5 * h + w]),
+        g.bottom_radius - 0.5 * w,
+        capsule=False,
+    )
+    parts: list[Primitive] = [bottom]
+    slope = h - g.rim_height  # the sloping part of the wall, from the bottom up
+    lean = float(np.arctan2(g.radius - g.bottom_radius, slope))
+    slant = float(np.hypot(g.radius - g.bottom_radius, slope))
+    mid = 0.5 * (g.radius + g.bottom_radius) - 0.5 * w
+    rim = g.radius - 0.5 * w
+    chord = 2.0 * np.pi * g.radius / BOWL_PLATES * 1.05
+    for k in range(BOWL_PLATES):
+        azimuth = 2.0 * np.pi * k / BOWL_PLATES
+        c, s = np.cos(azimuth), np.sin(azimuth)
+        R = Rotation.from_euler("ZY", [azimuth, lean]).as_matrix()  # plate normal: outwards
+        # the plate's lower inner edge on the bottom's plane, not below it
+        lift = 0.5 * w * np.sin(lean)
+        centre = np.array([mid * c, mid * s, -0.5 * h + 0.5 * slope + lift])
+        parts.append(Box(f"bowl_wall{k}", centre, np.array([0.5 * w, 0.5 * chord, 0.5 * slant]), R))
+        upright = Rotation.from_euler("Z", azimuth).as_matrix()
+        centre = np.array([rim * c, rim * s, 0.5 * h - 0.5 * g.rim_height])
+        half = np.array([0.5 * w, 0.5 * chord, 0.5 * g.rim_height])
+        parts.append(Box(f"bowl_rim{k}", centre, half, upright))
+    return parts
 
 
 def object_parts(geometry: Geometry) -> Parts:
     """The primitives of a simulated task's object (see :class:`Parts`)."""
+    up = np.array([0.0, 0.0, 1.0])
     if isinstance(geometry, DoorGeometry):
         g = geometry
         centre = np.array(
             [g.handle_radius - 0.5 * g.width, g.handle_standoff, g.handle_height - 0.5 * g.height]
         )
-        panel = Parts("door_panel", np.array([g.width, g.thickness, g.height]))
-        up, out = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])
+        panel = Box("door_panel", np.zeros(3), 0.5 * np.array([g.width, g.thickness, g.height]))
         standoff = g.handle_standoff - 0.5 * g.thickness
-        return _handle(panel, centre, up, out, g.handle_length, standoff)
+        out = np.array([0.0, 1.0, 0.0])
+        return Parts(
+            "door_panel", [panel, *_handle(centre, up, out, g.handle_length, standoff, BAR_RADIUS)]
+        )
+    if isinstance(geometry, SlideGeometry):
+        s = geometry
+        centre = np.array([s.handle_x, s.handle_standoff, s.handle_z])
+        panel = Box("slide_panel", np.zeros(3), 0.5 * np.array([s.width, s.thickness, s.height]))
+        standoff = s.handle_standoff - 0.5 * s.thickness
+        out = np.array([0.0, 1.0, 0.0])
+        bar = _handle(centre, up, out, s.handle_length, standoff, s.handle_radius)
+        return Parts("slide_panel", [panel, *bar])
     if isinstance(geometry, DrawerGeometry):
         d = geometry
-        body = Parts("drawer_body", np.array([d.depth, d.width, d.height]))
+        body = Box("drawer_body", np.zeros(3), 0.5 * np.array([d.depth, d.width, d.height]))
         centre = np.array([0.5 * d.depth + d.handle_standoff, 0.0, 0.0])
         side, out = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
-        return _handle(body, centre, side, out, d.handle_length, d.handle_standoff)
-    if isinstance(geometry, BoxGeometry):
-        return Parts("box", np.asarray(geometry.size, dtype=np.float64))
+        bar = _handle(centre, side, out, d.handle_length, d.handle_standoff, BAR_RADIUS)
+        return Parts("drawer_body", [body, *bar])
+    if isinstance(geometry, CerealGeometry):
+        half = 0.5 * np.asarray(geometry.size, dtype=np.float64)
+        return Parts("cereal_box", [Box("cereal_box", np.zeros(3), half)])
+    if isinstance(geometry, BowlGeometry):
+        return Parts("bowl", _bowl(geometry))
     raise TypeError(f"no parts for {type(geometry).__name__}")
 
 
-def _joined(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
-    mesh = trimesh.util.concatenate(parts)
-    assert isinstance(mesh, trimesh.Trimesh)
-    return mesh
+def _yawed(yaw: float) -> FloatArray:
+    return np.asarray(Rotation.from_euler("z", yaw).as_matrix(), dtype=np.float64)
+
+
+def furniture(geometry: Geometry) -> list[Box]:
+    """What a carried object stands on, in the world frame: the table under its start and the
+    shelf (cereal) or the open drawer (bowl) at its target. Empty for the other tasks, whose
+    object is its own furniture."""
+    if not isinstance(geometry, CerealGeometry | BowlGeometry):
+        return []
+    tx, ty, tt = TABLE_SIZE
+    start = np.asarray(geometry.start_position)
+    top = np.array([start[0], start[1], geometry.table_height - 0.5 * tt])
+    out = [Box("table", top, np.array([tx / 2, ty / 2, tt / 2]), _yawed(geometry.start_yaw))]
+    if isinstance(geometry, CerealGeometry):
+        sx, sy, st = geometry.shelf_size
+        board = np.asarray(geometry.shelf_position) - [0.0, 0.0, 0.5 * st]
+        out.append(
+            Box("shelf", board, np.array([sx / 2, sy / 2, st / 2]), _yawed(geometry.end_yaw))
+        )
+        return out
+    R = _yawed(geometry.drawer_yaw)
+    floor = np.asarray(geometry.drawer_position)
+    lx, ly = geometry.drawer_inner
+    b, wall = DRAWER_BOARD, geometry.drawer_wall_height
+    out.append(
+        Box("drawer_floor", floor - [0, 0, b / 2], np.array([lx / 2 + b, ly / 2 + b, b / 2]), R)
+    )
+    for k, (along, half) in enumerate(
+        [
+            ([lx / 2 + b / 2, 0.0], [b / 2, ly / 2 + b, wall / 2]),
+            ([-lx / 2 - b / 2, 0.0], [b / 2, ly / 2 + b, wall / 2]),
+            ([0.0, ly / 2 + b / 2], [lx / 2 + b, b / 2, wall / 2]),
+            ([0.0, -ly / 2 - b / 2], [lx / 2 + b, b / 2, wall / 2]),
+        ]
+    ):
+        centre = floor + R @ np.array([along[0], along[1], wall / 2])
+        out.append(Box(f"drawer_wall{k}", centre, np.asarray(half, dtype=np.float64), R))
+    return out
+
+
+def _mesh(primitive: Primitive) -> trimesh.Trimesh:
+    if isinstance(primitive, Rod):
+        a, b = primitive.a, primitive.b
+        rod = trimesh.creation.cylinder(
+            radius=primitive.radius, height=float(np.linalg.norm(b - a)), sections=32
+        )
+        along = (b - a) / np.linalg.norm(b - a)
+        rod.apply_transform(trimesh.geometry.align_vectors(np.array([0.0, 0.0, 1.0]), along))
+        rod.apply_translation(0.5 * (a + b))
+        return rod
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = primitive.rotation, primitive.centre
+    return trimesh.creation.box(2 * primitive.half, transform=T)
 
 
 def object_mesh(geometry: Geometry) -> trimesh.Trimesh:
     """The object of a simulated task as a mesh in its object frame (metres)."""
-    parts = object_parts(geometry)
-    meshes = [trimesh.creation.box(parts.extents)]
-    if parts.bar is not None:
-        a, b = parts.bar
-        bar = trimesh.creation.cylinder(
-            radius=BAR_RADIUS, height=float(np.linalg.norm(b - a)), sections=32
-        )
-        along = (b - a) / np.linalg.norm(b - a)
-        bar.apply_transform(trimesh.geometry.align_vectors(np.array([0.0, 0.0, 1.0]), along))
-        bar.apply_translation(0.5 * (a + b))
-        meshes.append(bar)
-    for centre, half in parts.posts:
-        post = trimesh.creation.box(2 * half)
-        post.apply_translation(centre)
-        meshes.append(post)
-    return meshes[0] if len(meshes) == 1 else _joined(meshes)
+    meshes = [_mesh(p) for p in object_parts(geometry).primitives]
+    if len(meshes) == 1:
+        return meshes[0]
+    mesh = trimesh.util.concatenate(meshes)
+    assert isinstance(mesh, trimesh.Trimesh)
+    return mesh

@@ -50,6 +50,14 @@ def body_position(data: mujoco.MjData, name: str) -> FloatArray:
     return np.array(data.body(name).xpos, dtype=np.float64)
 
 
+def body_velocity(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> FloatArray:
+    """A body's spatial velocity in the world frame, ``(wx, wy, wz, vx, vy, vz)`` at its
+    frame's origin, shape (6,)."""
+    out = np.zeros(6)
+    mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, model.body(name).id, out, 0)
+    return out
+
+
 def set_control(model: mujoco.MjModel, data: mujoco.MjData, actuator: str, value: float) -> None:
     """Set an actuator's control input."""
     data.ctrl[model.actuator(actuator).id] = value
@@ -60,6 +68,21 @@ def set_mocap(model: mujoco.MjModel, data: mujoco.MjData, name: str, pose: SE3) 
     i = model.body(name).mocapid[0]
     data.mocap_pos[i] = pose.translation[0]
     data.mocap_quat[i] = xyzw_to_wxyz(pose.quat_xyzw[0])
+
+
+class MocapTrack:
+    """A mocap body's poses for a run of steps, converted once: ``set(data, k)`` moves the body
+    to the k-th (a loop of physics steps then pays no conversion per step)."""
+
+    def __init__(self, model: mujoco.MjModel, name: str, poses: SE3) -> None:
+        self.index = int(model.body(name).mocapid[0])
+        self.positions = np.ascontiguousarray(poses.translation)
+        self.quats = np.ascontiguousarray(xyzw_to_wxyz(poses.quat_xyzw))
+
+    def set(self, data: mujoco.MjData, k: int) -> None:
+        """Move the body to pose ``k``."""
+        data.mocap_pos[self.index] = self.positions[k]
+        data.mocap_quat[self.index] = self.quats[k]
 
 
 def set_free_joint(model: mujoco.MjModel, data: mujoco.MjData, joint: str, pose: SE3) -> None:
@@ -74,6 +97,16 @@ def set_free_joint(model: mujoco.MjModel, data: mujoco.MjData, joint: str, pose:
 def joint_position(data: mujoco.MjData, name: str) -> float:
     """A hinge's angle or a slide's displacement."""
     return float(data.joint(name).qpos[0])
+
+
+def geom_names(model: mujoco.MjModel) -> list[str]:
+    """Every geom's name by its id (``""`` for a geom without one)."""
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) or "" for i in range(model.ngeom)]
+
+
+def contact_geoms(data: mujoco.MjData) -> NDArray[np.int32]:
+    """The geom ids of every contact, shape (ncon, 2) (see :func:`geom_names`)."""
+    return np.asarray(data.contact.geom[: data.ncon])
 
 
 def contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:

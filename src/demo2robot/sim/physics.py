@@ -4,83 +4,147 @@ The robot is a free-floating parallel gripper with the geometry of a gripper spe
 palm as in ``DESIGN.md``), welded with finite stiffness to a mocap body that follows the
 commanded TCP poses: a stand-in for an impedance-controlled arm. Its fingers are coupled (one
 equality, one force-limited position actuator), as a real parallel gripper's are. The objects
-hang on their articulation (a door on a damped hinge, a drawer on a damped slide) with
-friction, so that a motion that fights the constraint meets resistance.
+hang on their articulation (a door on a damped hinge, a drawer or a sliding door on a damped
+slide) with friction, so that a motion that fights the constraint meets resistance; the carried
+objects (the cereal box, the bowl) stand free on a table, with a shelf or an open drawer as
+their target.
 
 All MuJoCo conventions live in :mod:`demo2robot.sim.mujoco_adapter`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.sim import mujoco_adapter as mj
-from demo2robot.sim.demonstrator import DoorGeometry, DrawerGeometry, Geometry
-from demo2robot.sim.meshes import BAR_RADIUS, Parts, object_parts
+from demo2robot.sim.demonstrator import (
+    BowlGeometry,
+    CerealGeometry,
+    DoorGeometry,
+    DrawerGeometry,
+    Geometry,
+    SlideGeometry,
+)
+from demo2robot.sim.meshes import Box, Parts, Primitive, Rod, furniture, object_parts
 
 FloatArray = NDArray[np.float64]
 
 #: physics time step, seconds
 TIMESTEP = 0.002
-#: geoms whose names start so are the gripper's; those starting with ``handle`` may be touched
-#: before the grasp closes, every other contact of the gripper before then is a collision
-GRIPPER, GRASPABLE = "gripper_", "handle"
+#: geoms whose names start so are the gripper's
+GRIPPER = "gripper_"
+#: the closed gripper's command lies this far (m) past fully closed
+SQUEEZE = 0.03
+#: time constant (s) of the weld that pulls the gripper to the commanded pose (MuJoCo's
+#: solref): the compliance of an impedance-controlled arm such as the PR2's, a few hertz of
+#: bandwidth, so that a motion that fights a mechanism pushes the gripper off its path instead
+#: of tearing the handle out of the fingers
+WELD_TIMECONST = 0.05
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scene:
     """A task's MJCF scene and what the executor needs to read from it.
 
     Attributes
     ----------
     xml : str
-    joint : str
-        The object's articulation (hinge or slide).
     body : str
         The object's body.
     body_to_object : SE3
         ``T_body_object``: the tracked object frame in the body's frame.
+    graspable : tuple of str
+        The geoms the gripper may touch before its grasp closes: the handle, or all of a
+        carried object; touching anything else then is a collision.
+    joint : str or None
+        The object's articulation (hinge or slide); None for a carried object.
     demonstrated_travel : float
         How far the demonstrator moved the articulation (radians or metres).
+    target : Box or None
+        For a carried object: the region (world frame) its frame must come to rest in.
     """
 
     xml: str
-    joint: str
     body: str
     body_to_object: SE3
-    demonstrated_travel: float
+    graspable: tuple[str, ...]
+    joint: str | None = None
+    demonstrated_travel: float = 0.0
+    target: Box | None = None
 
 
-def _box(name: str, half: FloatArray, pos: FloatArray, extra: str = "") -> str:
-    h = " ".join(f"{v:.6g}" for v in half)
-    p = " ".join(f"{v:.6g}" for v in pos)
-    return f'<geom name="{name}" type="box" size="{h}" pos="{p}" {extra}/>'
+#: masses of the objects, kg
+MASS = {
+    "door_panel": 4.0,
+    "drawer_body": 3.0,
+    "slide_panel": 3.0,
+    "cereal_box": 0.4,
+    "bowl": 0.3,
+}
+#: how far (m) above or below its demonstrated final height a placed object may rest
+TARGET_HEIGHT_TOLERANCE = 0.02
+#: a placed object counts as upright within this tilt, radians
+UPRIGHT_TILT = np.deg2rad(20.0)
+#: and as resting below this speed, m/s
+RESTING_SPEED = 0.05
 
 
-def _bar(name: str, a: FloatArray, b: FloatArray) -> str:
-    ends = " ".join(f"{v:.6g}" for v in (*a, *b))
-    return (
-        f'<geom name="{name}" type="capsule" size="{BAR_RADIUS}" fromto="{ends}" '
-        'friction="1.2 0.005 0.0001"/>'
-    )
+def _pose_attributes(centre: FloatArray, rotation: FloatArray) -> str:
+    return mj.mjcf_pose(SE3(rotation[None], centre[None]))
 
 
-def _geoms(parts: Parts, offset: FloatArray, mass: float) -> str:
-    """An object's primitives (:func:`demo2robot.sim.meshes.object_parts`) as MJCF geoms of a
-    body whose frame has the object frame at ``offset``."""
-    geoms = [_box(parts.name, parts.extents / 2, offset, f'mass="{mass:g}"')]
-    if parts.bar is not None:
-        geoms.append(_bar("handle_bar", parts.bar[0] + offset, parts.bar[1] + offset))
-    for k, (centre, half) in enumerate(parts.posts):
-        geoms.append(_box(f"handle_post{k}", half, centre + offset))
-    return "\n".join(geoms)
+#: colours (rgba) of the pictures, by the start of a geom's name
+COLOURS = {
+    "gripper": "0.25 0.3 0.4 1",
+    "handle": "0.6 0.6 0.65 1",
+    "cereal": "0.95 0.75 0.2 1",
+    "bowl": "0.9 0.9 0.85 1",
+    "door": "0.75 0.55 0.35 1",
+    "slide": "0.7 0.75 0.8 1",
+    "drawer": "0.65 0.45 0.3 1",
+    "table": "0.5 0.35 0.2 1",
+    "shelf": "0.5 0.35 0.2 1",
+}
+
+
+def _geom(p: Primitive, offset: SE3, extra: str = "") -> str:
+    """One primitive as an MJCF geom, the primitive's frame at ``offset`` in the body."""
+    colour = next((c for key, c in COLOURS.items() if p.name.startswith(key)), "")
+    if colour:
+        extra = f'{extra} rgba="{colour}"'.strip()
+    if isinstance(p, Rod):
+        a, b = offset.act(p.a)[0], offset.act(p.b)[0]
+        ends = " ".join(f"{v:.6g}" for v in (*a, *b))
+        kind = "capsule" if p.capsule else "cylinder"
+        return (
+            f'<geom name="{p.name}" type="{kind}" size="{p.radius:.6g}" fromto="{ends}" {extra}/>'
+        )
+    h = " ".join(f"{v:.6g}" for v in p.half)
+    at = offset @ SE3(p.rotation[None], p.centre[None])
+    pose = _pose_attributes(at.translation[0], at.rotation[0])
+    return f'<geom name="{p.name}" type="box" size="{h}" {pose} {extra}/>'
+
+
+def _volume(p: Primitive) -> float:
+    if isinstance(p, Rod):
+        return float(np.pi * p.radius**2 * np.linalg.norm(p.b - p.a))
+    return float(np.prod(2 * p.half))
+
+
+def _object_geoms(parts: Parts, offset: SE3) -> str:
+    """An object's primitives (:func:`demo2robot.sim.meshes.object_parts`) as the geoms of a
+    body whose frame has the object frame at ``offset``, of uniform density."""
+    density = MASS[parts.name] / sum(_volume(p) for p in parts.primitives)
+    return "\n      ".join(_geom(p, offset, f'density="{density:.6g}"') for p in parts.primitives)
 
 
 def _gripper(spec: GripperSpec, start: SE3) -> tuple[str, str, str]:
@@ -94,31 +158,37 @@ def _gripper(spec: GripperSpec, start: SE3) -> tuple[str, str, str]:
     palm = np.asarray(spec.palm_size) / 2
     finger = np.array([w / 2, t / 2, length / 2])
     pad = 'friction="1.5 0.005 0.0001" condim="4" mass="0.05"'
+    eye = np.eye(3)
     bodies = f"""
     <body name="target" mocap="true" {mj.mjcf_pose(start)}/>
     <body name="gripper" {mj.mjcf_pose(start)} gravcomp="1">
       <freejoint name="gripper_free"/>
       <inertial pos="0 0 {-length / 2 - palm[2]:.6g}" mass="1.0" diaginertia="0.004 0.004 0.004"/>
-      {_box("gripper_palm", palm, np.array([0.0, 0.0, -length / 2 - palm[2]]))}
+      {_geom(Box("gripper_palm", np.array([0.0, 0.0, -length / 2 - palm[2]]), palm, eye), _ID)}
       <body name="finger_left" gravcomp="1">
-        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 {o - 0.002:.6g}"
-               damping="5" solreflimit="0.002 1"/>
-        {_box("gripper_finger_left", finger, np.array([0.0, o + t / 2, 0.0]), pad)}
+        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 {o - 0.0005:.6g}"
+               damping="300" solreflimit="0.002 1"/>
+        {_geom(Box("gripper_finger_left", np.array([0.0, o + t / 2, 0.0]), finger), _ID, pad)}
       </body>
       <body name="finger_right" gravcomp="1">
-        <joint name="finger_right" type="slide" axis="0 1 0" range="0 {o - 0.002:.6g}"
-               damping="5" solreflimit="0.002 1"/>
-        {_box("gripper_finger_right", finger, np.array([0.0, -o - t / 2, 0.0]), pad)}
+        <joint name="finger_right" type="slide" axis="0 1 0" range="0 {o - 0.0005:.6g}"
+               damping="300" solreflimit="0.002 1"/>
+        {_geom(Box("gripper_finger_right", np.array([0.0, -o - t / 2, 0.0]), finger), _ID, pad)}
       </body>
     </body>"""
-    equality = """
-    <weld body1="target" body2="gripper" relpose="0 0 0 1 0 0 0" solref="0.02 1"/>
+    equality = f"""
+    <weld body1="target" body2="gripper" relpose="0 0 0 1 0 0 0" solref="{WELD_TIMECONST} 1"/>
     <joint joint1="finger_left" joint2="finger_right" polycoef="0 1 0 0 0" solref="0.005 1"/>"""
-    # one actuator on the fingers' mean opening: it pushes both, the equality keeps them equal
+    # one actuator on the fingers' mean opening: it pushes both, the equality keeps them equal;
+    # closing commands a position past fully closed, so that the fingers squeeze whatever they
+    # hold with their full force, as a force-limited gripper does
     actuator = f"""
-    <position name="grip" tendon="grip" kp="1500" forcerange="-40 40" ctrlrange="0 {o:.6g}"/>"""
+    <position name="grip" tendon="grip" kp="1500" forcerange="-40 40"
+              ctrlrange="0 {o + SQUEEZE:.6g}"/>"""
     return bodies, equality, actuator
 
+
+_ID = SE3.identity(1)
 
 _TENDON = """
   <tendon>
@@ -128,39 +198,55 @@ _TENDON = """
     </fixed>
   </tendon>"""
 
+#: the articulations: damped, with dry friction, so that a motion fighting them meets resistance
+_HINGE = (
+    '<joint name="hinge" type="hinge" axis="0 0 1" range="-0.05 2.0" damping="1.5" '
+    'frictionloss="0.4"/>'
+)
+_SLIDE = (
+    '<joint name="slide" type="slide" axis="1 0 0" range="-0.01 0.6" damping="8" frictionloss="2"/>'
+)
+
 
 def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
-    """The MJCF scene of a door or drawer with the gripper at ``start`` (``T_world_tcp``)."""
+    """The MJCF scene of a task with the gripper at ``start`` (``T_world_tcp``)."""
     parts = object_parts(geometry)
+    target: Box | None = None
     if isinstance(geometry, DoorGeometry):
         g = geometry
         body = SE3.from_pos_quat(np.asarray(g.hinge_position), np.asarray(g.closed_quat_xyzw))
-        centre = np.array([0.5 * g.width, 0.0, 0.5 * g.height])  # the panel frame, in the body
-        geoms = _geoms(parts, centre, mass=4.0)
-        joint = (
-            '<joint name="hinge" type="hinge" axis="0 0 1" range="-0.05 2.0" damping="1.5" '
-            'frictionloss="0.4"/>'
+        # the panel frame, in the hinge's body frame
+        offset = SE3.from_pos_quat([0.5 * g.width, 0.0, 0.5 * g.height], [0, 0, 0, 1])
+        joint, name, travel = _HINGE, "hinge", g.opening_angle
+    elif isinstance(geometry, DrawerGeometry | SlideGeometry):
+        body = SE3.from_pos_quat(np.asarray(geometry.closed_position), geometry.quat_xyzw)
+        offset, joint, name = _ID, _SLIDE, "slide"
+        travel = (
+            geometry.pull_length if isinstance(geometry, DrawerGeometry) else geometry.slide_length
         )
-        offset, travel, name = SE3.from_pos_quat(centre, [0, 0, 0, 1]), g.opening_angle, "hinge"
-    elif isinstance(geometry, DrawerGeometry):
-        d = geometry
-        body = SE3.from_pos_quat(np.asarray(d.closed_position), np.asarray(d.quat_xyzw))
-        geoms = _geoms(parts, np.zeros(3), mass=3.0)
-        joint = (
-            '<joint name="slide" type="slide" axis="1 0 0" range="-0.01 0.6" damping="8" '
-            'frictionloss="2"/>'
-        )
-        offset, travel, name = SE3.identity(1), d.pull_length, "slide"
+    elif isinstance(geometry, CerealGeometry | BowlGeometry):
+        body, offset, joint, name, travel = geometry.start_pose(), _ID, "<freejoint/>", None, 0.0
+        end = geometry.end_pose()
+        if isinstance(geometry, CerealGeometry):
+            reach = 0.5 * np.array(geometry.shelf_size[:2])
+            R = end.rotation[0]
+        else:
+            reach = 0.5 * np.array(geometry.drawer_inner)
+            R = Rotation.from_euler("z", geometry.drawer_yaw).as_matrix()
+        half = np.array([*reach, TARGET_HEIGHT_TOLERANCE])
+        target = Box("target", end.translation[0], half, R)
     else:
         raise TypeError(f"no physics scene for {type(geometry).__name__}")
+    static = "\n    ".join(_geom(b, _ID) for b in furniture(geometry))
     bodies, equality, actuator = _gripper(gripper, start)
     xml = f"""<mujoco model="demo2robot">
   {mj.COMPILER}
-  <option timestep="{TIMESTEP}" gravity="0 0 -9.81"/>
+  <option timestep="{TIMESTEP}" gravity="0 0 -9.81" cone="elliptic" impratio="10"/>
   <worldbody>
+    {static}
     <body name="object" {mj.mjcf_pose(body)}>
       {joint}
-      {geoms}
+      {_object_geoms(parts, offset)}
     </body>
     {bodies}
   </worldbody>
@@ -170,7 +256,10 @@ def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
   <actuator>{actuator}
   </actuator>
 </mujoco>"""
-    return Scene(xml, name, "object", offset, float(travel))
+    graspable = tuple(
+        p.name for p in parts.primitives if not parts.handle or p.name.startswith("handle")
+    )
+    return Scene(xml, "object", offset, graspable, name, float(travel), target)
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,17 +274,23 @@ class Execution:
     commanded : SE3
         The commanded TCP path (with the dwells at the grasp and the release).
     travel : float
-        How far the object's articulation moved (radians or metres).
+        How far the object's articulation moved (radians or metres); 0 for a carried object.
+    object_pose : SE3
+        ``T_world_object`` at the end, length 1.
+    object_speed : float
+        Speed of the object's body at the end, m/s.
     collisions : list of (str, str)
-        Gripper contacts with anything but the handle before the grasp closed.
+        Gripper contacts with anything not graspable before the grasp closed.
     grasped : bool
-        Both fingers touched the handle while closed.
+        Both fingers touched the graspable geoms while closed.
     """
 
     times: FloatArray
     tcp: FloatArray
     commanded: SE3
     travel: float
+    object_pose: SE3
+    object_speed: float
     collisions: list[tuple[str, str]] = field(default_factory=list)
     grasped: bool = False
 
@@ -228,16 +323,19 @@ def execute(
     gripper: GripperSpec,
     dwell: float = 0.4,
     settle: float = 0.5,
+    observe: Callable[[float, mujoco.MjModel, mujoco.MjData], None] | None = None,
 ) -> Execution:
     """Run the gripper along ``traj`` in the scene: follow the TCP poses in time, close at the
-    grasp and open before the retreat (each after a ``dwell`` at rest), then ``settle``."""
+    grasp and open before the retreat (each after a ``dwell`` at rest), then ``settle``.
+    ``observe`` is called after every step with the fraction of the run done (e.g. to take
+    snapshots)."""
     model = mujoco.MjModel.from_xml_string(scene.xml)
     data = mujoco.MjData(model)
     times, poses, closed = _with_dwells(traj, dwell)
     mj.set_free_joint(model, data, "gripper_free", poses[0])
     mj.set_mocap(model, data, "target", poses[0])
     mujoco.mj_forward(model, data)
-    start = mj.joint_position(data, scene.joint)
+    start = 0.0 if scene.joint is None else mj.joint_position(data, scene.joint)
     steps = int(np.ceil((times[-1] + settle) / TIMESTEP))
     executed = np.empty((steps, 3))
     stamps = np.arange(steps, dtype=np.float64) * TIMESTEP
@@ -245,53 +343,117 @@ def execute(
     held = np.minimum(stamps, times[-1])
     targets = interpolate(times, poses, held)
     closing = closed[np.searchsorted(times, held, side="right") - 1]
-    collisions: list[tuple[str, str]] = []
+    track = mj.MocapTrack(model, "target", targets)
+    names = mj.geom_names(model)
+    ours = np.array([n.startswith(GRIPPER) for n in names])
+    allowed = ours | np.array([n in scene.graspable for n in names])  # before the grasp
+    holdable = np.array([n in scene.graspable for n in names])
+    fingers = np.array([n in ("gripper_finger_left", "gripper_finger_right") for n in names])
+    collisions: dict[tuple[str, str], None] = {}  # in the order they first happened
     grasped = False
-    close = gripper.max_opening / 2
+    close = gripper.max_opening / 2 + SQUEEZE
     for k in range(steps):
-        mj.set_mocap(model, data, "target", targets[k])
+        track.set(data, k)
         mj.set_control(model, data, "grip", close if closing[k] else 0.0)
         mujoco.mj_step(model, data)
         executed[k] = mj.body_position(data, "gripper")
-        touching = mj.contacts(model, data)
-        if not closing[k] and not grasped:
-            for a, b in touching:
-                ours, other = (a, b) if a.startswith(GRIPPER) else (b, a)
-                if ours.startswith(GRIPPER) and not other.startswith((GRIPPER, GRASPABLE)):
-                    collisions.append((ours, other))
-        if closing[k]:
-            fingers = {
-                (a if a.startswith(GRIPPER) else b)
-                for a, b in touching
-                if a.startswith(GRASPABLE) or b.startswith(GRASPABLE)
-            }
-            grasped |= {"gripper_finger_left", "gripper_finger_right"} <= fingers
-    travel = mj.joint_position(data, scene.joint) - start
-    return Execution(stamps, executed, poses, travel, collisions, grasped)
+        if observe is not None:
+            observe((k + 1) / steps, model, data)
+        pairs = mj.contact_geoms(data)
+        if not len(pairs) or grasped:
+            continue
+        a, b = pairs[:, 0], pairs[:, 1]
+        if closing[k]:  # both fingers on the object (or its handle)
+            held = np.concatenate([a[holdable[b] & fingers[a]], b[holdable[a] & fingers[b]]])
+            grasped = len(set(held.tolist())) == 2
+        else:  # a gripper geom on anything it may not touch yet
+            for i, j in zip(a.tolist(), b.tolist(), strict=True):
+                if (ours[i] and not allowed[j]) or (ours[j] and not allowed[i]):
+                    mine, other = (i, j) if ours[i] else (j, i)
+                    collisions[(names[mine], names[other])] = None
+    travel = 0.0 if scene.joint is None else mj.joint_position(data, scene.joint) - start
+    return Execution(
+        stamps,
+        executed,
+        poses,
+        travel,
+        mj.body_pose(model, data, scene.body) @ scene.body_to_object,
+        float(np.linalg.norm(mj.body_velocity(model, data, scene.body)[3:])),
+        list(collisions),
+        grasped,
+    )
+
+
+def nearest_on_path(points: FloatArray, path: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """For each point (k, 3), the distance to the nearest point of a polyline (m, 3) and where
+    that nearest point lies along the polyline, as a fraction of its length; shapes (k,)."""
+    a, b = path[:-1], path[1:]
+    if len(a) == 0:
+        d = np.asarray(np.linalg.norm(points - path[0], axis=1), dtype=np.float64)
+        return d, np.zeros(len(points))
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    arc = np.concatenate([[0.0], np.cumsum(np.sqrt(np.einsum("ij,ij->i", ab, ab)))])
+    total = max(float(arc[-1]), 1e-300)
+    dist, where = np.empty(len(points)), np.empty(len(points))
+    for lo in range(0, len(points), 512):  # bounded memory: 512 points x segments at a time
+        p = points[lo : lo + 512, None, :]
+        s = np.clip(np.einsum("kij,ij->ki", p - a, ab) / length2, 0.0, 1.0)
+        d = np.linalg.norm(p - (a + s[:, :, None] * ab), axis=2)
+        j = np.argmin(d, axis=1)
+        rows = np.arange(len(j))
+        dist[lo : lo + 512] = d[rows, j]
+        where[lo : lo + 512] = (arc[j] + s[rows, j] * np.sqrt(length2[j])) / total
+    return dist, where
 
 
 def path_distance(points: FloatArray, path: FloatArray) -> FloatArray:
     """Distance of each point (k, 3) to the nearest point of a polyline (m, 3), shape (k,):
     the execution error of the paper's Fig. 7, which a lagging follower does not inflate."""
-    a, b = path[:-1], path[1:]
-    if len(a) == 0:
-        return np.asarray(np.linalg.norm(points - path[0], axis=1), dtype=np.float64)
-    ab = b - a
-    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
-    out = np.empty(len(points))
-    for lo in range(0, len(points), 512):  # bounded memory: 512 points x segments at a time
-        p = points[lo : lo + 512, None, :]
-        s = np.clip(np.einsum("kij,ij->ki", p - a, ab) / length2, 0.0, 1.0)
-        nearest = a + s[:, :, None] * ab
-        out[lo : lo + 512] = np.linalg.norm(p - nearest, axis=2).min(axis=1)
-    return out
+    return nearest_on_path(points, path)[0]
+
+
+def error_profile(
+    points: FloatArray, path: FloatArray, bins: int = 50
+) -> tuple[FloatArray, FloatArray]:
+    """The execution error over the normalised path length (Fig. 7): the mean distance to
+    the path of the points whose nearest path point falls in each of ``bins`` equal parts of
+    the path's length; a part no point falls in takes its neighbours' value.
+
+    Returns
+    -------
+    s : ndarray, shape (bins,)
+        Centres of the parts, in (0, 1).
+    error : ndarray, shape (bins,)
+        Metres.
+    """
+    dist, where = nearest_on_path(points, path)
+    k = np.minimum((where * bins).astype(int), bins - 1)
+    count = np.bincount(k, minlength=bins)
+    total = np.bincount(k, weights=dist, minlength=bins)
+    s = (np.arange(bins) + 0.5) / bins
+    seen = count > 0
+    mean = np.divide(total, count, out=np.zeros(bins), where=seen)
+    return s, np.interp(s, s[seen], mean[seen]) if seen.any() else mean
+
+
+def placed(execution: Execution, scene: Scene) -> bool:
+    """Whether a carried object came to rest upright in the scene's target region."""
+    if scene.target is None:
+        raise ValueError("this scene has no target region")
+    pose, region = execution.object_pose, scene.target
+    local = region.rotation.T @ (pose.translation[0] - region.centre)
+    upright = pose.rotation[0][2, 2] >= np.cos(UPRIGHT_TILT)
+    inside = bool(np.all(np.abs(local) <= region.half))
+    return inside and upright and execution.object_speed < RESTING_SPEED
 
 
 def succeeded(execution: Execution, scene: Scene, fraction: float = 0.8) -> bool:
-    """The paper's success: grasped, no collision before the grasp, and at least ``fraction``
-    of the demonstrated opening."""
-    return (
-        execution.grasped
-        and not execution.collisions
-        and execution.travel >= fraction * scene.demonstrated_travel
-    )
+    """The paper's success: grasped, no collision before the grasp, and the manipulation done:
+    at least ``fraction`` of the demonstrated opening, or the carried object resting upright
+    in its target region."""
+    if not execution.grasped or execution.collisions:
+        return False
+    if scene.joint is None:
+        return placed(execution, scene)
+    return execution.travel >= fraction * scene.demonstrated_travel
