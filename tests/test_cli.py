@@ -198,5 +198,5 @@ def test_demonstrate_writes_n_demonstrations_of_one_object(tmp_path):
             for g in gaps[1:]
         )
     too_long = invoke("demonstrate", "--task", "door", "--hand-gap", 9, "-o", tmp_path / "g")
-    assert too_long.exit_code == 2 and "hand_gap" in too_long.output
+    assert too_long.exit_code == 2 and "--hand-gap 9 s does not fit seed 0" in too_long.output
     assert not (tmp_path / "g").exists()

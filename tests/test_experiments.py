@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 from demo2robot import experiments
 from demo2robot.cli import app
 from demo2robot.experiments import ExperimentOptions, perception_errors, run_experiments
+from demo2robot.grasp import load_gripper
 
 
 def test_quick_experiment_writes_the_report(tmp_path):
@@ -20,13 +21,18 @@ def test_quick_experiment_writes_the_report(tmp_path):
         assert key in results
     assert results["tasks"] == ["cereal", "slide"]
     for task in results["tasks"]:
-        assert results["adapted"][task]["trials"] == 1
+        # the seeded outcome: the approach works, the gripper where the hand was does not
+        assert results["adapted"][task] == {"trials": 1, "successes": 1}
+        assert results["unadapted"][task] == {"trials": 1, "successes": 0}
         assert set(results["cross_grasp"][task]) == {*results["tasks"], "average"}
+        assert results["cross_grasp"][task][task]  # the diagonal is the approach
     # Fig. 7 is for the tasks a mechanism constrains
     assert set(results["execution_error_mm"]) == {"slide"}
     for method in ("corrected", "interpolated"):
         error = results["execution_error_mm"]["slide"][method]
+        assert error["executions"] == 1  # both held the handle
         assert 0 <= error["mean"] <= error["max"]
+        assert error["mean"] < 5  # mm
         assert len(error["curve"]) == ExperimentOptions().curve_points
     readme = (out / "README.md").read_text()
     assert "Table I" in readme
@@ -58,7 +64,10 @@ def test_an_interrupted_run_resumes_from_its_finished_parts(tmp_path, monkeypatc
     monkeypatch.setattr(experiments, "learn", counting_learn)
     second = run_experiments(options, work=work)
     assert calls == [{"corrected": False, "adapted": False}]
+    # the same results; the time is the work of every part, the resumed ones' included
+    seconds = first.pop("seconds"), second.pop("seconds")
     assert second == first
+    assert seconds[1] > 0.5 * seconds[0]
 
 
 def test_a_progress_folder_of_other_options_is_emptied(tmp_path):
@@ -68,8 +77,14 @@ def test_a_progress_folder_of_other_options_is_emptied(tmp_path):
         "trials": []
     }
     assert experiments.Checkpoint(tmp_path / "progress", "key-b").get("door-adapted") is None
-    assert ExperimentOptions(seed=1).key() != ExperimentOptions().key()
-    assert ExperimentOptions(snapshots=True).key() == ExperimentOptions().key()
+    # a unit cut short while being written reads as not done
+    (tmp_path / "progress" / "door-unadapted.json").write_text('{"trials": [')
+    assert experiments.Checkpoint(tmp_path / "progress", "key-b").get("door-unadapted") is None
+    pr2, panda = load_gripper("pr2"), load_gripper("panda")
+    key = ExperimentOptions().key(pr2)
+    assert ExperimentOptions(seed=1).key(pr2) != key
+    assert ExperimentOptions().key(panda) != key
+    assert ExperimentOptions(snapshots=True).key(pr2) == key
 
 
 def test_perception_errors_are_the_trackers_noise_averaged_over_a_second():
@@ -81,13 +96,32 @@ def test_perception_errors_are_the_trackers_noise_averaged_over_a_second():
     np.testing.assert_array_equal(perception_errors(options).translation, errors.translation)
 
 
-@pytest.mark.parametrize("bad", [{"tasks": ("window",)}, {"tasks": ()}, {"executions": 0}])
+@pytest.mark.parametrize(
+    "bad",
+    [{"tasks": ("window",)}, {"tasks": ()}, {"tasks": ("door", "door")}, {"executions": 0}],
+)
 def test_bad_experiment_options(bad):
     with pytest.raises(ValueError):
         ExperimentOptions(**bad)
 
 
-def test_unknown_task_on_the_command_line_exits_2(tmp_path):
-    r = CliRunner().invoke(app, ["experiment", "--tasks", "door,window", "-o", str(tmp_path / "r")])
-    assert r.exit_code == 2 and "window" in r.output
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--tasks", "door,window"], "window"),
+        (["--tasks", "door,door"], "each once"),
+        (["-o", "{tmp}/file.txt"], "not a directory"),
+        (["-o", "."], "current folder"),
+    ],
+)
+def test_bad_experiment_arguments_exit_2_before_any_work(tmp_path, monkeypatch, args, message):
+    (tmp_path / "file.txt").write_text("a file\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(experiments, "learn", lambda *a, **k: pytest.fail("work was started"))
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    if "-o" not in argv:
+        argv += ["-o", str(tmp_path / "r")]
+    r = CliRunner().invoke(app, ["experiment", *argv])
+    assert r.exit_code == 2 and message in r.output, r.output
     assert not (tmp_path / "r").exists()
+    assert (tmp_path / "file.txt").read_text() == "a file\n"

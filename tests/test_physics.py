@@ -95,6 +95,16 @@ def test_scripted_grasp_does_the_task(task):
     assert path_distance(result.tcp, result.commanded.translation).max() < 0.01
 
 
+def test_pushing_the_sliding_door_open_with_one_finger_is_no_success():
+    g, grasp = robot_grasp("slide")
+    # 5 cm along the closing axis: the bar is beside a finger, not between the fingers
+    traj = scripted(g, grasp @ SE3.from_pos_quat([0.0, 0.05, 0.0], [0, 0, 0, 1]))
+    scene = build_scene(g, GRIPPER, traj.tcp[0])
+    result = execute(scene, traj, GRIPPER)
+    assert result.travel >= 0.8 * scene.demonstrated_travel  # the finger pushed it open
+    assert not (result.grasped and result.held) and not succeeded(result, scene)
+
+
 def test_a_carried_object_that_is_not_let_go_of_is_not_placed():
     g, grasp = robot_grasp("cereal")
     traj = scripted(g, grasp)

@@ -413,7 +413,7 @@ def demonstrate_cmd(
     folder of raw tracker files with the truth beside them, plus the object's mesh: the data
     the experiments learn from."""
     from demo2robot.io.outputs import atomic_directory
-    from demo2robot.sim import TASKS, write_demonstrations
+    from demo2robot.sim import TASKS, simulate, write_demonstrations
     from demo2robot.sim.meshes import object_mesh
 
     if task not in TASKS:
@@ -422,13 +422,16 @@ def demonstrate_cmd(
         raise InputError(f"-n must be at least 1, got {count}")
     if not hand_gap >= 0:
         raise InputError(f"--hand-gap must be at least 0, got {hand_gap}")
-    try:
-        with atomic_directory(out) as tmp:
-            seeds = range(seed, seed + count)
-            geometry, _ = write_demonstrations(task, tmp, seeds, hand_gap=hand_gap or None)
-            object_mesh(geometry).export(tmp / f"{task}.stl")
-    except ValueError as exc:  # a gap longer than a demonstration's manipulation
-        raise InputError(str(exc)) from None
+    seeds = range(seed, seed + count)
+    geometry = simulate(task, seed).geometry
+    for k in seeds:  # every demonstration must have room for the gap, checked before writing
+        try:
+            simulate(task, k, geometry=geometry, hand_gap_in_manipulation=hand_gap or None)
+        except ValueError as exc:
+            raise InputError(f"--hand-gap {hand_gap:g} s does not fit seed {k}: {exc}") from None
+    with atomic_directory(out) as tmp:
+        write_demonstrations(task, tmp, seeds, hand_gap=hand_gap or None)
+        object_mesh(geometry).export(tmp / f"{task}.stl")
     typer.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
 
 
@@ -453,12 +456,12 @@ def experiment_cmd(
     """Re-run the paper's experiments in MuJoCo physics: success with and without the
     approach, Table I, Fig. 7.
 
-    Writes REPORT/results.json, REPORT/README.md and the figures (PNG), all or nothing.
-    Finished parts are kept in a folder beside REPORT until the report is complete, so that
-    an interrupted run, started again with the same options, resumes.
+    Writes REPORT/results.json, REPORT/README.md and the figures (PNG), all or nothing; an
+    existing REPORT folder is replaced. Finished parts are kept in a folder beside REPORT
+    (.REPORT.progress) until the report is complete, so that an interrupted run, started
+    again with the same options, resumes.
     """
     import shutil
-    import time
 
     from demo2robot.sim.gl import use_offscreen_gl
 
@@ -472,7 +475,7 @@ def experiment_cmd(
         run_experiments,
         total_executions,
     )
-    from demo2robot.io.outputs import atomic_directory
+    from demo2robot.io.outputs import atomic_directory, output_directory
     from demo2robot.sim.render import rendering_available
 
     chosen = tuple(t.strip() for t in tasks.split(",")) if tasks else None
@@ -485,6 +488,7 @@ def experiment_cmd(
         options = dataclasses.replace(base, seed=seed, tasks=chosen or base.tasks)
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    out = output_directory(out)  # a bad -o now, not after the work
     note = ""
     if snapshots:
         can, why = rendering_available()
@@ -492,29 +496,30 @@ def experiment_cmd(
             note = f"Snapshots of the executions (Fig. 5) were skipped: {why}."
         options = dataclasses.replace(options, snapshots=can)
     work = out.parent / f".{out.name}.progress"
-    if restart and work.exists():
+    try:
+        if restart and work.exists():
+            shutil.rmtree(work)
+        columns = (*Progress.get_default_columns()[:1], BarColumn(), MofNCompleteColumn())
+        with Progress(*columns, TimeElapsedColumn(), transient=True) as bar:
+            job = bar.add_task("experiments", total=total_executions(options))
+
+            def show(what: str, done: int) -> None:
+                if what:
+                    bar.update(job, description=what)
+                bar.update(job, completed=done)
+
+            results = run_experiments(options, progress=show, work=work)
+        with atomic_directory(out) as tmp:
+            if results["execution_error_mm"]:
+                error_curves_figure(results).savefig(work / "fig7.png", dpi=110)
+            figures = sorted(p.name for p in work.glob("fig*.png"))
+            for name in figures:
+                shutil.copy2(work / name, tmp / name)
+            (tmp / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+            (tmp / "README.md").write_text(report_markdown(results, figures, note))
         shutil.rmtree(work)
-    t0 = time.perf_counter()
-    columns = (*Progress.get_default_columns()[:1], BarColumn(), MofNCompleteColumn())
-    with Progress(*columns, TimeElapsedColumn(), transient=True) as bar:
-        job = bar.add_task("experiments", total=total_executions(options))
-
-        def show(what: str, done: int) -> None:
-            if what:
-                bar.update(job, description=what)
-            bar.update(job, completed=done)
-
-        results = run_experiments(options, progress=show, work=work)
-    results["seconds"] = time.perf_counter() - t0
-    with atomic_directory(out) as tmp:
-        if results["execution_error_mm"]:
-            error_curves_figure(results).savefig(work / "fig7.png", dpi=110)
-        figures = sorted(p.name for p in work.glob("fig*.png"))
-        for name in figures:
-            shutil.copy2(work / name, tmp / name)
-        (tmp / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-        (tmp / "README.md").write_text(report_markdown(results, figures, note))
-    shutil.rmtree(work)
+    except OSError as exc:
+        raise InputError(f"cannot write the report: {exc.strerror or exc}", out) from None
     typer.echo(report_markdown(results, (), note))
     typer.echo(f"wrote {out}")
 

@@ -26,6 +26,7 @@ import hashlib
 import json
 import shutil
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,12 +35,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+import demo2robot
 from demo2robot.correct.problem import mean_pose
+from demo2robot.errors import InputError
 from demo2robot.grasp import GripperSpec, ObjectModel, load_gripper, object_from_mesh
+from demo2robot.io.outputs import grasp_record, pose_from_record
 from demo2robot.io.tum import read_trajectory
 from demo2robot.pipeline import LearnedTask, learn
 from demo2robot.se3 import SE3
 from demo2robot.sim import TASKS, Geometry, TrackerOptions, moved, write_demonstrations
+from demo2robot.sim.demonstrator import perturb
 from demo2robot.sim.meshes import object_mesh
 from demo2robot.sim.physics import (
     Execution,
@@ -104,16 +109,24 @@ class ExperimentOptions:
 
     def __post_init__(self) -> None:
         unknown = [t for t in self.tasks if t not in TASKS]
-        if unknown or not self.tasks:
-            raise ValueError(f"tasks must be some of {', '.join(TASKS)}, got {self.tasks!r}")
+        if unknown or not self.tasks or len(set(self.tasks)) != len(self.tasks):
+            raise ValueError(
+                f"tasks must be some of {', '.join(TASKS)}, each once, got {self.tasks!r}"
+            )
         if self.demonstrations < 1 or self.executions < 1 or self.look_frames < 1:
             raise ValueError("need at least one demonstration, execution and tracker frame")
 
-    def key(self) -> str:
-        """A digest of everything that decides the results (not ``snapshots``)."""
-        record = dataclasses.asdict(self)
-        record.pop("snapshots")
-        return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:16]
+    def key(self, gripper: GripperSpec) -> str:
+        """A digest of everything that decides the results: these options (but
+        ``snapshots``), the gripper, the tracker model and the package's version."""
+        record = {
+            "options": {k: v for k, v in dataclasses.asdict(self).items() if k != "snapshots"},
+            "gripper": gripper.record(),
+            "tracker": dataclasses.asdict(TrackerOptions()),
+            "version": demo2robot.__version__,
+        }
+        text = json.dumps(record, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def placements(options: ExperimentOptions, about: np.ndarray) -> list[SE3]:
@@ -130,15 +143,15 @@ def placements(options: ExperimentOptions, about: np.ndarray) -> list[SE3]:
 
 def perception_errors(options: ExperimentOptions, tracker: TrackerOptions | None = None) -> SE3:
     """How wrong the robot sees the object's start pose in each execution: the mean of
-    ``options.look_frames`` tracker samples (the tracker's object noise), seeded, the same
-    for every method."""
+    ``options.look_frames`` measurements by the demonstrations' object tracker
+    (:func:`demo2robot.sim.demonstrator.perturb`), seeded, the same for every method."""
     t = tracker or TrackerOptions()
     rng = np.random.default_rng([options.seed, 11])
-    errors = []
-    for _ in range(options.executions):
-        k = options.look_frames
-        R = Rotation.from_rotvec(rng.normal(0.0, t.object_noise_rad, (k, 3))).as_matrix()
-        errors.append(mean_pose(SE3(R, rng.normal(0.0, t.object_noise_m, (k, 3)))))
+    k = options.look_frames
+    errors = [
+        mean_pose(perturb(rng, SE3.identity(k), t.object_noise_m, t.object_noise_rad))
+        for _ in range(options.executions)
+    ]
     return SE3.concatenate(errors)
 
 
@@ -148,6 +161,7 @@ class Trial:
 
     success: bool
     grasped: bool
+    held: bool
     collided: bool
     travel_fraction: float
     error_mean_mm: float
@@ -162,6 +176,7 @@ def _trial(run: Execution, options: ExperimentOptions, success: bool, travel: fl
     return Trial(
         success=success,
         grasped=run.grasped,
+        held=run.held,
         collided=bool(run.collisions),
         travel_fraction=travel,
         error_mean_mm=float(err.mean()),
@@ -205,20 +220,6 @@ def _run(
     return trials
 
 
-def hand_to_tcp(learned: LearnedTask) -> SE3:
-    """The fixed hand-to-gripper offset of a learnt grasp: ``mean(X_G)^-1 x_g*``."""
-    assert learned.demonstrated is not None
-    return mean_pose(learned.demonstrated).inv() @ learned.grasp.grasp
-
-
-def _pose_record(pose: SE3) -> list[float]:
-    return [*pose.translation[0].tolist(), *pose.quat_xyzw[0].tolist()]
-
-
-def _pose_from(record: Sequence[float]) -> SE3:
-    return SE3.from_pos_quat(np.asarray(record[:3]), np.asarray(record[3:]))
-
-
 class Checkpoint:
     """Finished units of work in a folder, one JSON file each, for one set of options.
 
@@ -236,10 +237,14 @@ class Checkpoint:
         stamp.write_text(key)
 
     def get(self, name: str) -> Any:
-        """The saved record of a unit, or None."""
-        if self.folder is None or not (self.folder / f"{name}.json").exists():
+        """The saved record of a unit, or None (also for one that does not parse)."""
+        path = None if self.folder is None else self.folder / f"{name}.json"
+        if path is None or not path.exists():
             return None
-        return json.loads((self.folder / f"{name}.json").read_text())
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
 
     def put(self, name: str, record: Any) -> None:
         """Save a finished unit (written whole, then renamed into place)."""
@@ -337,17 +342,53 @@ def run_experiments(
     """Run the experiments; the ``results.json`` content.
 
     ``work`` keeps the finished units (and the figures, PNG) so that a second call with the
-    same options resumes; without it nothing is kept and no figures are drawn.
+    same options resumes; without it nothing is kept and no figures are drawn. ``seconds``
+    in the result is the work of every unit, also of those done by an earlier call.
     """
     opt = options or ExperimentOptions()
     spec = gripper if isinstance(gripper, GripperSpec) else load_gripper(gripper)
     say = progress or (lambda what, done: None)
-    store = Checkpoint(work, opt.key())
+    store = Checkpoint(work, opt.key(spec))
     finished = [0]
+    session = time.perf_counter()
+    resumed = 0.0  # seconds the units loaded from ``work`` took when they were done
 
     def done() -> None:
         finished[0] += 1
         say("", finished[0])
+
+    def unit(
+        name: str,
+        executions: int,
+        redo: bool,
+        job: Callable[[], dict[str, Any]],
+        parse: Callable[[dict[str, Any]], Any],
+    ) -> Any:
+        """A unit of work, ``parse``d: loaded from ``work`` if it was done before (and parses:
+        a unit of an older layout is done again), else done and saved."""
+        nonlocal resumed
+        saved = None if redo else store.get(name)
+        if saved is not None:
+            try:
+                value, seconds = parse(saved), float(saved["seconds"])
+            except (KeyError, TypeError, ValueError, InputError):
+                pass
+            else:
+                finished[0] += executions
+                resumed += seconds
+                return value
+        t0 = time.perf_counter()
+        saved = job()
+        saved["seconds"] = time.perf_counter() - t0
+        store.put(name, saved)
+        return parse(saved)
+
+    def method_record(saved: dict[str, Any]) -> tuple[list[Trial], SE3 | None, SE3 | None]:
+        runs = [Trial(**t) for t in saved["trials"]]
+        if saved["method"] != "adapted":
+            return runs, None, None
+        offset = pose_from_record(saved["offset"], "progress", "offset")
+        return runs, offset, pose_from_record(saved["hand"], "progress", "hand")
 
     trials: dict[str, dict[str, list[Trial]]] = {}
     offsets: dict[str, SE3] = {}
@@ -370,37 +411,41 @@ def run_experiments(
             )
             trials[name] = {}
             for method, corrected, adapted in _methods(name):
-                unit = f"{name}-{method}"
-                saved = store.get(unit)
-                if saved is None:
-                    say(f"{name}: {method}", finished[0])
-                    learned = learn(folders, task.model, spec, corrected=corrected, adapted=adapted)
-                    shots = _Snapshots(name, work) if opt.snapshots and work else None
-                    runs = _run(
-                        learned,
-                        task,
-                        spec,
-                        opt,
-                        opt.executions,
-                        done,
-                        shots.observer if shots and method == "adapted" else None,
-                    )
-                    saved = {"trials": [dataclasses.asdict(t) for t in runs]}
-                    if method == "adapted":
-                        saved["offset"] = _pose_record(hand_to_tcp(learned))
+
+                def job(
+                    task: _Task = task, method: str = method, c: bool = corrected, a: bool = adapted
+                ) -> dict[str, Any]:
+                    say(f"{task.name}: {method}", finished[0])
+                    learned = learn(task.folders, task.model, spec, corrected=c, adapted=a)
+                    ours = method == "adapted"
+                    shots = _Snapshots(task.name, work) if ours and opt.snapshots and work else None
+                    observer = shots.observer if shots is not None else None
+                    runs = _run(learned, task, spec, opt, opt.executions, done, observer)
+                    record: dict[str, Any] = {
+                        "method": method,
+                        "trials": [dataclasses.asdict(t) for t in runs],
+                    }
+                    if ours:
                         assert learned.demonstrated is not None
-                        saved["hand"] = _pose_record(mean_pose(learned.demonstrated))
+                        record["offset"] = grasp_record(learned.hand_to_tcp())
+                        record["hand"] = grasp_record(mean_pose(learned.demonstrated))
                         if work is not None:
                             _figures(task, learned, spec, work)
-                    store.put(unit, saved)
-                else:
-                    finished[0] += len(saved["trials"])
-                trials[name][method] = [Trial(**t) for t in saved["trials"]]
-                if method == "adapted":
-                    offsets[name], hands[name] = (
-                        _pose_from(saved["offset"]),
-                        _pose_from(saved["hand"]),
-                    )
+                    return record
+
+                # the pictures of a resumed run that had none (no EGL, --no-snapshots) are made
+                missing = (
+                    method == "adapted"
+                    and opt.snapshots
+                    and work is not None
+                    and not (work / f"fig5_{name}.png").exists()
+                )
+                runs, offset, hand = unit(
+                    f"{name}-{method}", opt.executions, missing, job, method_record
+                )
+                trials[name][method] = runs
+                if offset is not None and hand is not None:
+                    offsets[name], hands[name] = offset, hand
         # Table I: every task with every task's hand-to-gripper offset, and their average
         sources = dict(offsets)
         sources["average"] = mean_pose(SE3.concatenate(list(offsets.values())))
@@ -408,18 +453,19 @@ def run_experiments(
         for name, task in tasks.items():
             cross[name] = {}
             for source, offset in sources.items():
-                unit = f"{name}-grasp-{source}"
-                saved = store.get(unit)
-                if saved is None:
-                    say(f"{name}: grasp of {source}", finished[0])
-                    fixed = hands[name] @ offset  # this task's hand, that offset
+
+                def cell(task: _Task = task, source: str = source, offset: SE3 = offset) -> Any:
+                    say(f"{task.name}: grasp of {source}", finished[0])
+                    fixed = hands[task.name] @ offset  # this task's hand, that offset
                     learned = learn(task.folders, task.model, spec, grasp=fixed)
-                    saved = dataclasses.asdict(_run(learned, task, spec, opt, 1, done)[0])
-                    store.put(unit, saved)
-                else:
-                    finished[0] += 1
-                cross[name][source] = bool(saved["success"])
-    return _results(opt, trials, cross)
+                    return dataclasses.asdict(_run(learned, task, spec, opt, 1, done)[0])
+
+                cross[name][source] = unit(
+                    f"{name}-grasp-{source}", 1, False, cell, lambda saved: bool(saved["success"])
+                )
+    results = _results(opt, trials, cross)
+    results["seconds"] = time.perf_counter() - session + resumed
+    return results
 
 
 def _results(
@@ -431,10 +477,16 @@ def _results(
         return {"trials": len(runs), "successes": sum(t.success for t in runs)}
 
     def errors(runs: list[Trial]) -> dict[str, Any]:
+        # only executions that held the handle to the end: one that missed it moves freely
+        # and would show no error at all
+        kept = [t for t in runs if t.grasped and t.held]
+        if not kept:
+            return {"executions": 0, "mean": None, "max": None, "curve": []}
         return {
-            "mean": float(np.mean([t.error_mean_mm for t in runs])),
-            "max": float(np.max([t.error_max_mm for t in runs])),
-            "curve": np.mean([t.curve_mm for t in runs], axis=0).round(4).tolist(),
+            "executions": len(kept),
+            "mean": float(np.mean([t.error_mean_mm for t in kept])),
+            "max": float(np.max([t.error_max_mm for t in kept])),
+            "curve": np.mean([t.curve_mm for t in kept], axis=0).round(4).tolist(),
         }
 
     constrained = [t for t in opt.tasks if t in CONSTRAINED_TASKS]
@@ -459,17 +511,20 @@ def _results(
 
 
 def error_curves_figure(results: dict[str, Any]) -> Any:
-    """Fig. 7 from ``results.json``: the execution error over the normalised path length,
-    every execution of a method as the band, their mean as the line."""
+    """Fig. 7 from ``results.json``: the execution error over the normalised path length of
+    the executions that held the handle, all of a method's as the band, their mean as the
+    line."""
     from demo2robot.plots import execution_error_figure
 
     curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for task in results["execution_error_mm"]:
         curves[task] = {}
         for name, method in (("corrected", "adapted"), ("interpolated", "interpolated")):
-            runs = np.array([t["curve_mm"] for t in results["trials"][task][method]])
-            s = (np.arange(runs.shape[1]) + 0.5) / runs.shape[1]
-            curves[task][name] = (s, runs)
+            kept = [t for t in results["trials"][task][method] if t["grasped"] and t["held"]]
+            if kept:
+                runs = np.array([t["curve_mm"] for t in kept])
+                s = (np.arange(runs.shape[1]) + 0.5) / runs.shape[1]
+                curves[task][name] = (s, runs)
     return execution_error_figure(curves, "execution error (Fig. 7)")
 
 
@@ -521,12 +576,15 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
             f"{u['successes']} / {u['trials']} | {PAPER['unadapted']} / 5 |"
         )
     sources = list(next(iter(results["cross_grasp"].values())).keys()) if tasks else []
+    all_tasks = set(tasks) == set(TASKS)
     lines += [
         "",
         "## 2. Table I: each task (rows) with each task's hand-to-gripper offset (columns)",
         "",
-        "○ success, - failure; ours, then the paper's in brackets. The diagonal is the "
-        "approach; no column should work for every task.",
+        "○ success, - failure (one execution each, the scene at its first pose); ours, then "
+        "the paper's in brackets. The diagonal is the approach; no column should work for "
+        "every task. `average` is the mean of the offsets of the tasks run"
+        + ("." if all_tasks else ", not the paper's five, so it has no paper result here."),
         "",
         "| task \\ grasp | " + " | ".join(sources) + " |",
         "| --- |" + " --- |" * len(sources),
@@ -536,7 +594,9 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
         table: dict[str, dict[str, int]] = PAPER["cross_grasp"]  # type: ignore[assignment]
         paper = table.get(t, {})
         cells = [
-            f"{_mark(row[s])} ({_mark(bool(paper[s]))})" if s in paper else _mark(row[s])
+            f"{_mark(row[s])} ({_mark(bool(paper[s]))})"
+            if s in paper and (s != "average" or all_tasks)
+            else _mark(row[s])
             for s in sources
         ]
         lines.append(f"| {t} | " + " | ".join(cells) + " |")
@@ -545,17 +605,22 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
         "## 3. Execution error (Fig. 7), mm",
         "",
         "Distance of every executed TCP position to the nearest point of the commanded path, "
-        f"models with grasp adaption from corrected or interpolated trajectories. Paper: "
+        "models with grasp adaption from corrected or interpolated trajectories, over the "
+        "executions (n) that held the handle to the end. Paper: "
         f"{PAPER['execution_error']}.",
         "",
-        "| task | corrected mean | corrected max | interpolated mean | interpolated max |",
-        "| --- | --- | --- | --- | --- |",
+        "| task | corrected mean | max | n | interpolated mean | max | n |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
+
+    def error_cells(e: dict[str, Any]) -> str:
+        if not e["executions"]:
+            return "- | - | 0"
+        return f"{e['mean']:.1f} | {e['max']:.1f} | {e['executions']}"
+
     for t, e in results["execution_error_mm"].items():
-        c, i = e["corrected"], e["interpolated"]
-        lines.append(
-            f"| {t} | {c['mean']:.1f} | {c['max']:.1f} | {i['mean']:.1f} | {i['max']:.1f} |"
-        )
+        row = f"{error_cells(e['corrected'])} | {error_cells(e['interpolated'])}"
+        lines.append(f"| {t} | {row} |")
     if figures:
         lines += ["", "## Figures", ""]
         lines += [f"![{name}]({name})" for name in figures]

@@ -135,10 +135,12 @@ class MotionModel:
 
         The regression is joined to the grasp it was learnt for, as the demonstrations were
         (:func:`demo2robot.retarget.retarget`): the first manipulation starts exactly at
-        ``grasp`` (its regression shifted by a constant offset in the TCP frame), a segment
-        before it is bent to end there and a segment after it to start where it ended (an
-        offset blended in from nothing at the segment's far end). GMR's small errors at the
-        ends of a segment would otherwise put the fingers a few millimetres beside a handle.
+        ``grasp`` (its regression shifted by a constant offset in the TCP frame), and every
+        segment between manipulations (reach, retreat) is bent to start where the segment
+        before it ended and to end where the next one starts (offsets blended in from nothing
+        at its other end); a manipulation itself is never bent, so the gripper holds its grasp.
+        GMR's small errors at the ends of a segment would otherwise put the fingers a few
+        millimetres beside a handle.
 
         Returns
         -------
@@ -150,14 +152,17 @@ class MotionModel:
         counts = [max(2, round(seg.duration * rate) + 1) for seg in self.segments]
         grids = [np.linspace(0.0, 1.0, n) for n in counts]
         local = [seg.predict(s) for seg, s in zip(self.segments, grids, strict=True)]
-        labels_of = [seg.label for seg in self.segments]
-        if MANIPULATION in labels_of:
-            m = labels_of.index(MANIPULATION)
+        held = [seg.label == MANIPULATION for seg in self.segments]
+        if any(held):
+            m = held.index(True)
             local[m] = local[m] @ (local[m][0].inv() @ self.grasp)
-            for k in range(m - 1, -1, -1):  # bend the segments before it to meet it
-                local[k] = local[k] @ _blend(local[k][-1].inv() @ local[k + 1][0], grids[k])
-            for k in range(m + 1, len(local)):  # and those after it to leave from its end
+        for k, segment_held in enumerate(held):
+            if segment_held:  # a manipulation keeps its grasp: never bent
+                continue
+            if k > 0:  # leave from where the segment before ended
                 local[k] = local[k] @ _blend(local[k][0].inv() @ local[k - 1][-1], 1 - grids[k])
+            if k + 1 < len(local):  # and arrive where the next one starts
+                local[k] = local[k] @ _blend(local[k][-1].inv() @ local[k + 1][0], grids[k])
         stamps, poses, labels = [], [], []
         t0 = 0.0
         for k, seg in enumerate(self.segments):

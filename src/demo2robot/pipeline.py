@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from demo2robot.align import match
 from demo2robot.correct import CorrectionResult, CorrectOptions, correct
+from demo2robot.correct.problem import mean_pose
 from demo2robot.errors import InputError
 from demo2robot.io import read_corrected, read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
@@ -178,6 +179,18 @@ class LearnedTask:
     seconds: dict[str, float]
     demonstrated: SE3 | None = None
 
+    def hand_to_tcp(self) -> SE3:
+        """The fixed hand-to-gripper offset of the learnt grasp (:func:`hand_to_tcp`)."""
+        if self.demonstrated is None:
+            raise ValueError("the demonstrated grasps were not kept")
+        return hand_to_tcp(self.demonstrated, self.grasp.grasp)
+
+
+def hand_to_tcp(demonstrated: SE3, grasp: SE3) -> SE3:
+    """``T_hand_tcp = mean(X_G)^-1 x_g*``: where the gripper goes relative to the hand for the
+    grasp ``x_g*``, from the demonstrated grasps ``X_G`` (``T_object_hand``)."""
+    return mean_pose(demonstrated).inv() @ grasp
+
 
 def learn(
     folders: Sequence[str | Path],
@@ -208,7 +221,6 @@ def learn(
         Bad folders, files, mesh or gripper spec; an infeasible grasp; demonstrations whose
         segments do not match.
     """
-    from demo2robot.correct.problem import mean_pose
     from demo2robot.grasp import (
         GripperSpec,
         ObjectModel,
@@ -250,7 +262,7 @@ def learn(
     if corrected:
         robot = [retarget(h, o, lab, chosen.grasp) for (h, o), lab in pairs]
     else:
-        offset = mean_pose(X_G).inv() @ chosen.grasp
+        offset = hand_to_tcp(X_G, chosen.grasp)
         robot = [follow_hand(h, lab, offset) for (h, _), lab in pairs]
     frames = [object_frame(o.poses, lab) for (_, o), lab in pairs]
     now = time.perf_counter()

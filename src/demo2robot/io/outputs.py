@@ -49,6 +49,31 @@ def atomic_directory(out: str | Path) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def output_directory(out: str | Path) -> Path:
+    """``out`` made absolute, once checked to be a folder :func:`atomic_directory` can write:
+    for a long job, before the work rather than after it.
+
+    Raises
+    ------
+    InputError
+        If ``out`` is a file, the current folder or one above it (which would be replaced),
+        or its parent cannot be created or written.
+    """
+    path = Path(out).resolve()
+    if path.exists() and not path.is_dir():
+        raise InputError("output exists and is not a directory", out)
+    here = Path.cwd().resolve()
+    if path == here or path in here.parents:
+        raise InputError("refusing to replace the current folder or one above it", out)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output directory: {exc.strerror}", out) from None
+    if not os.access(path.parent, os.W_OK):
+        raise InputError("cannot write into the output's folder", path.parent)
+    return path
+
+
 @contextmanager
 def atomic_files(*paths: str | Path) -> Iterator[list[Path]]:
     """Yield temporary paths beside ``paths`` that replace them when the block succeeds.
@@ -166,6 +191,19 @@ def _pose_from_record(item: Any, source: Path, where: str) -> tuple[list[float],
     if np.linalg.norm(values[3:]) < 1e-9:
         raise InputError(f"{where}: zero quaternion", source)
     return values[:3], values[3:]
+
+
+def pose_from_record(item: Any, source: str | Path, where: str = "pose") -> SE3:
+    """The pose of a :func:`grasp_record`, length 1.
+
+    Raises
+    ------
+    InputError
+        Naming ``source`` and ``where`` if it is not such a record.
+    """
+    position, quat = _pose_from_record(item, Path(source), where)
+    q = np.asarray(quat) / np.linalg.norm(quat)
+    return SE3.from_pos_quat(np.asarray(position), q)
 
 
 def read_grasps_json(path: str | Path) -> SE3:

@@ -199,8 +199,13 @@ class DoorGeometry:
         axis = np.asarray(self.hinge_axis)
         turn = Rotation.from_rotvec(np.outer(u * self.opening_angle, axis)).as_matrix()
         R = turn @ Rotation.from_quat(self.closed_quat_xyzw).as_matrix()
-        centre = np.array([0.5 * self.width, 0.0, 0.5 * self.height])  # from the hinge's foot
+        centre = self.panel_in_hinge().translation[0]
         return SE3(R, np.asarray(self.hinge_position) + R @ centre)
+
+    def panel_in_hinge(self) -> SE3:
+        """``T_hinge_panel``: the panel frame in the frame at the hinge's foot that turns with
+        the door (axes as the panel's), length 1."""
+        return SE3(np.eye(3)[None], np.array([[0.5 * self.width, 0.0, 0.5 * self.height]]))
 
     def handle_frame(self) -> SE3:
         """Grasp-point frame ``T_door_handle``: origin on the bar, +z out of the panel, +x along
@@ -1039,7 +1044,9 @@ def _stream_clock(rng: np.random.Generator, opts: TrackerOptions, duration: floa
     return nominal + jitter
 
 
-def _perturb(rng: np.random.Generator, poses: SE3, noise_m: float, noise_rad: float) -> SE3:
+def perturb(rng: np.random.Generator, poses: SE3, noise_m: float, noise_rad: float) -> SE3:
+    """Poses as a tracker measures them: each rotation times ``Exp(w)``, ``w ~ N(0, noise_rad²
+    I)``, each position plus ``N(0, noise_m² I)`` (world frame)."""
     n = len(poses)
     dR = Rotation.from_rotvec(rng.normal(0.0, noise_rad, size=(n, 3))).as_matrix()
     return SE3(poses.rotation @ dR, poses.translation + rng.normal(0.0, noise_m, size=(n, 3)))
@@ -1189,13 +1196,13 @@ def simulate(
     gaps = _place_gaps(rng_gaps, opts, duration, forced)
     tau_hand = _stream_clock(rng_hand_clock, opts, duration)
     tau_object = _stream_clock(rng_object_clock, opts, duration)
-    hand_meas = _perturb(
+    hand_meas = perturb(
         rng_hand_noise,
         motion.hand_at(tau_hand) @ _wobble(rng_wobble, opts, tau_hand),
         opts.hand_noise_m,
         opts.hand_noise_rad,
     )
-    object_meas = _perturb(
+    object_meas = perturb(
         rng_object_noise, motion.object_at(tau_object), opts.object_noise_m, opts.object_noise_rad
     )
     hand = _to_trajectory(rng_hand_flip, t0 + tau_hand, hand_meas, opts.flip_probability, "hand")

@@ -82,9 +82,13 @@ class Parts:
     primitives: list[Primitive]
 
     @property
-    def handle(self) -> bool:
-        """Whether the object has a handle (then only the handle may be touched)."""
-        return any(p.name.startswith("handle") for p in self.primitives)
+    def graspable(self) -> tuple[str, ...]:
+        """The primitives a gripper may touch before its grasp is made, and must hold: the
+        handle (its bar and the posts it stands on, one rigid part), or the whole of an object
+        without one."""
+        names = tuple(p.name for p in self.primitives)
+        handle = tuple(n for n in names if n.startswith("handle"))
+        return handle or names
 
 
 def _handle(
@@ -216,6 +220,20 @@ def furniture(geometry: Geometry) -> list[Box]:
         centre = floor + R @ np.array([along[0], along[1], wall / 2])
         out.append(Box(f"drawer_wall{k}", centre, np.asarray(half, dtype=np.float64), R))
     return out
+
+
+def target_region(geometry: Geometry, height_tolerance: float) -> Box | None:
+    """Where a carried object must come to rest, in the world frame: a box about its
+    demonstrated final pose as large as the shelf board (cereal) or the drawer's inside
+    (bowl), ``height_tolerance`` above and below. None for the other tasks."""
+    if not isinstance(geometry, CerealGeometry | BowlGeometry):
+        return None
+    end = geometry.end_pose().translation[0]
+    if isinstance(geometry, CerealGeometry):
+        reach, yaw = 0.5 * np.array(geometry.shelf_size[:2]), geometry.end_yaw
+    else:
+        reach, yaw = 0.5 * np.array(geometry.drawer_inner), geometry.drawer_yaw
+    return Box("target", end, np.array([*reach, height_tolerance]), _yawed(yaw))
 
 
 def _mesh(primitive: Primitive) -> trimesh.Trimesh:

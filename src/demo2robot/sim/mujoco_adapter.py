@@ -51,8 +51,8 @@ def body_position(data: mujoco.MjData, name: str) -> FloatArray:
 
 
 def body_velocity(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> FloatArray:
-    """A body's spatial velocity in the world frame, ``(wx, wy, wz, vx, vy, vz)`` at its
-    frame's origin, shape (6,)."""
+    """A body's spatial velocity in world-aligned axes, ``(wx, wy, wz, vx, vy, vz)``, the
+    linear part at its centre of mass, shape (6,)."""
     out = np.zeros(6)
     mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, model.body(name).id, out, 0)
     return out
@@ -107,12 +107,3 @@ def geom_names(model: mujoco.MjModel) -> list[str]:
 def contact_geoms(data: mujoco.MjData) -> NDArray[np.int32]:
     """The geom ids of every contact, shape (ncon, 2) (see :func:`geom_names`)."""
     return np.asarray(data.contact.geom[: data.ncon])
-
-
-def contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:
-    """The names of the geoms in contact, per contact (a geom without a name gives ``""``)."""
-    out = []
-    for c in data.contact[: data.ncon]:
-        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or "" for g in c.geom]
-        out.append((names[0], names[1]))
-    return out

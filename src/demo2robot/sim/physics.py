@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.retarget import RobotTrajectory
@@ -34,7 +33,15 @@ from demo2robot.sim.demonstrator import (
     Geometry,
     SlideGeometry,
 )
-from demo2robot.sim.meshes import Box, Parts, Primitive, Rod, furniture, object_parts
+from demo2robot.sim.meshes import (
+    Box,
+    Parts,
+    Primitive,
+    Rod,
+    furniture,
+    object_parts,
+    target_region,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -63,8 +70,9 @@ class Scene:
     body_to_object : SE3
         ``T_body_object``: the tracked object frame in the body's frame.
     graspable : tuple of str
-        The geoms the gripper may touch before its grasp closes: the handle, or all of a
-        carried object; touching anything else then is a collision.
+        The geoms the gripper may touch before its grasp is made, and must hold: the handle
+        (bar and posts), or all of a carried object; touching anything else before then is a
+        collision.
     joint : str or None
         The object's articulation (hinge or slide); None for a carried object.
     demonstrated_travel : float
@@ -94,8 +102,8 @@ MASS = {
 TARGET_HEIGHT_TOLERANCE = 0.02
 #: a placed object counts as upright within this tilt, radians
 UPRIGHT_TILT = np.deg2rad(20.0)
-#: and as resting below this speed, m/s
-RESTING_SPEED = 0.05
+#: and as resting below this speed (m/s, of its centre of mass) and this spin (rad/s)
+RESTING_SPEED, RESTING_SPIN = 0.05, 0.5
 
 
 def _pose_attributes(centre: FloatArray, rotation: FloatArray) -> str:
@@ -211,13 +219,10 @@ _SLIDE = (
 def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
     """The MJCF scene of a task with the gripper at ``start`` (``T_world_tcp``)."""
     parts = object_parts(geometry)
-    target: Box | None = None
     if isinstance(geometry, DoorGeometry):
         g = geometry
         body = SE3.from_pos_quat(np.asarray(g.hinge_position), np.asarray(g.closed_quat_xyzw))
-        # the panel frame, in the hinge's body frame
-        offset = SE3.from_pos_quat([0.5 * g.width, 0.0, 0.5 * g.height], [0, 0, 0, 1])
-        joint, name, travel = _HINGE, "hinge", g.opening_angle
+        offset, joint, name, travel = g.panel_in_hinge(), _HINGE, "hinge", g.opening_angle
     elif isinstance(geometry, DrawerGeometry | SlideGeometry):
         body = SE3.from_pos_quat(np.asarray(geometry.closed_position), geometry.quat_xyzw)
         offset, joint, name = _ID, _SLIDE, "slide"
@@ -226,17 +231,9 @@ def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
         )
     elif isinstance(geometry, CerealGeometry | BowlGeometry):
         body, offset, joint, name, travel = geometry.start_pose(), _ID, "<freejoint/>", None, 0.0
-        end = geometry.end_pose()
-        if isinstance(geometry, CerealGeometry):
-            reach = 0.5 * np.array(geometry.shelf_size[:2])
-            R = end.rotation[0]
-        else:
-            reach = 0.5 * np.array(geometry.drawer_inner)
-            R = Rotation.from_euler("z", geometry.drawer_yaw).as_matrix()
-        half = np.array([*reach, TARGET_HEIGHT_TOLERANCE])
-        target = Box("target", end.translation[0], half, R)
     else:
         raise TypeError(f"no physics scene for {type(geometry).__name__}")
+    target = target_region(geometry, TARGET_HEIGHT_TOLERANCE)
     static = "\n    ".join(_geom(b, _ID) for b in furniture(geometry))
     bodies, equality, actuator = _gripper(gripper, start)
     xml = f"""<mujoco model="demo2robot">
@@ -256,10 +253,7 @@ def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
   <actuator>{actuator}
   </actuator>
 </mujoco>"""
-    graspable = tuple(
-        p.name for p in parts.primitives if not parts.handle or p.name.startswith("handle")
-    )
-    return Scene(xml, "object", offset, graspable, name, float(travel), target)
+    return Scene(xml, "object", offset, parts.graspable, name, float(travel), target)
 
 
 @dataclass(frozen=True, eq=False)
@@ -279,10 +273,16 @@ class Execution:
         ``T_world_object`` at the end, length 1.
     object_speed : float
         Speed of the object's body at the end, m/s.
+    object_spin : float
+        Angular speed of the object's body at the end, rad/s.
     collisions : list of (str, str)
-        Gripper contacts with anything not graspable before the grasp closed.
+        Gripper contacts with anything not graspable before the grasp was made, each pair
+        once, in the order they first happened.
     grasped : bool
-        Both fingers touched the graspable geoms while closed.
+        Both fingers touched the graspable geoms while the gripper was closed.
+    held : bool
+        Both fingers were on the graspable geoms at the last closed step, when the gripper
+        began to open: the object was held through the manipulation, not pushed.
     """
 
     times: FloatArray
@@ -291,8 +291,10 @@ class Execution:
     travel: float
     object_pose: SE3
     object_speed: float
+    object_spin: float = 0.0
     collisions: list[tuple[str, str]] = field(default_factory=list)
     grasped: bool = False
+    held: bool = False
 
 
 def _with_dwells(traj: RobotTrajectory, dwell: float) -> tuple[FloatArray, SE3, NDArray[np.bool_]]:
@@ -350,8 +352,9 @@ def execute(
     holdable = np.array([n in scene.graspable for n in names])
     fingers = np.array([n in ("gripper_finger_left", "gripper_finger_right") for n in names])
     collisions: dict[tuple[str, str], None] = {}  # in the order they first happened
-    grasped = False
+    grasped = held = False
     close = gripper.max_opening / 2 + SQUEEZE
+    last_closed = int(np.flatnonzero(closing)[-1]) if closing.any() else -1
     for k in range(steps):
         track.set(data, k)
         mj.set_control(model, data, "grip", close if closing[k] else 0.0)
@@ -359,28 +362,43 @@ def execute(
         executed[k] = mj.body_position(data, "gripper")
         if observe is not None:
             observe((k + 1) / steps, model, data)
-        pairs = mj.contact_geoms(data)
-        if not len(pairs) or grasped:
+        if grasped and k != last_closed:
             continue
+        pairs = mj.contact_geoms(data)
         a, b = pairs[:, 0], pairs[:, 1]
-        if closing[k]:  # both fingers on the object (or its handle)
-            held = np.concatenate([a[holdable[b] & fingers[a]], b[holdable[a] & fingers[b]]])
-            grasped = len(set(held.tolist())) == 2
-        else:  # a gripper geom on anything it may not touch yet
-            for i, j in zip(a.tolist(), b.tolist(), strict=True):
-                if (ours[i] and not allowed[j]) or (ours[j] and not allowed[i]):
-                    mine, other = (i, j) if ours[i] else (j, i)
-                    collisions[(names[mine], names[other])] = None
+        both = (
+            len(
+                set(
+                    np.concatenate(
+                        [a[holdable[b] & fingers[a]], b[holdable[a] & fingers[b]]]
+                    ).tolist()
+                )
+            )
+            == 2
+        )
+        if k == last_closed:
+            held = both
+        if grasped:
+            continue
+        # before the grasp is made, also while closing: a gripper geom on anything else
+        for i, j in zip(a.tolist(), b.tolist(), strict=True):
+            if (ours[i] and not allowed[j]) or (ours[j] and not allowed[i]):
+                mine, other = (i, j) if ours[i] else (j, i)
+                collisions[(names[mine], names[other])] = None
+        grasped = bool(closing[k]) and both
     travel = 0.0 if scene.joint is None else mj.joint_position(data, scene.joint) - start
+    velocity = mj.body_velocity(model, data, scene.body)
     return Execution(
         stamps,
         executed,
         poses,
         travel,
         mj.body_pose(model, data, scene.body) @ scene.body_to_object,
-        float(np.linalg.norm(mj.body_velocity(model, data, scene.body)[3:])),
+        float(np.linalg.norm(velocity[3:])),
+        float(np.linalg.norm(velocity[:3])),
         list(collisions),
         grasped,
+        held,
     )
 
 
@@ -445,14 +463,15 @@ def placed(execution: Execution, scene: Scene) -> bool:
     local = region.rotation.T @ (pose.translation[0] - region.centre)
     upright = pose.rotation[0][2, 2] >= np.cos(UPRIGHT_TILT)
     inside = bool(np.all(np.abs(local) <= region.half))
-    return inside and upright and execution.object_speed < RESTING_SPEED
+    resting = execution.object_speed < RESTING_SPEED and execution.object_spin < RESTING_SPIN
+    return inside and upright and resting
 
 
 def succeeded(execution: Execution, scene: Scene, fraction: float = 0.8) -> bool:
-    """The paper's success: grasped, no collision before the grasp, and the manipulation done:
-    at least ``fraction`` of the demonstrated opening, or the carried object resting upright
-    in its target region."""
-    if not execution.grasped or execution.collisions:
+    """The paper's success: grasped and held to the end of the manipulation, no collision
+    before the grasp, and the manipulation done: at least ``fraction`` of the demonstrated
+    opening, or the carried object resting upright in its target region."""
+    if not (execution.grasped and execution.held) or execution.collisions:
         return False
     if scene.joint is None:
         return placed(execution, scene)
