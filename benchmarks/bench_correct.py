@@ -38,6 +38,10 @@ Targets (printed as PASS/FAIL): the same optimum (final costs within 1e-6 relati
 demo2robot at least 5x faster than GTSAM's fastest path at every size, and demo2robot's time
 growing at most 1.2x as fast as the frame count (10x frames -> at most 12x time).
 
+The robust kernel (issue #6) is timed on the same problem: ``solve_robust`` with the default
+Huber kernel (the plain solve, then reweighted warm-started rounds until the weights settle)
+against the plain ``solve``; target: at most 2x its time.
+
 Run
 ---
 ::
@@ -75,6 +79,7 @@ from demo2robot.correct import (
     evaluate_cost,
     solve,
 )
+from demo2robot.correct.robust import RobustOptions, solve_robust
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.segment import MANIPULATION, REACH, RETREAT, Segmentation
 from demo2robot.trajectory import Trajectory
@@ -98,6 +103,7 @@ COST_CHECK_TOLERANCE = 1e-9
 TARGET_SAME_OPTIMUM = 1e-6
 TARGET_SPEEDUP = 5.0
 TARGET_SCALING = 1.2  # time ratio allowed per frame ratio: 10x frames -> 12x time
+TARGET_ROBUST = 2.0  # the Huber kernel's solve against the plain one
 
 
 # --------------------------------------------------------------------------------------------
@@ -373,6 +379,14 @@ def _best_of(repeat: int, fn: Callable[[], T]) -> tuple[T, float]:
     return out, best
 
 
+def run_robust(problem: CorrectionProblem, repeat: int) -> tuple[Run, int]:
+    """``solve_robust`` with the default (Huber) kernel; the run and its reweighting rounds."""
+    fit, seconds = _best_of(repeat, lambda: solve_robust(problem, RobustOptions()))
+    s = fit.summary
+    run = Run("demo2robot LM + Huber (IRLS)", s.iterations, s.initial_cost, s.final_cost, seconds)
+    return run, fit.rounds
+
+
 def run_demo2robot(problem: CorrectionProblem, repeat: int) -> tuple[Run, State]:
     (state, summary), seconds = _best_of(repeat, lambda: solve(problem))
     note = "" if summary.converged else "not converged"
@@ -435,6 +449,8 @@ class SizeResult:
     runs: list[Run]
     skipped_lm: bool
     rms: dict[str, tuple[float, float]]
+    robust: Run | None = None
+    robust_rounds: int = 0
 
     @property
     def demo2robot(self) -> Run:
@@ -520,6 +536,8 @@ def measure(
     print("solving: demo2robot ...", flush=True)
     d2r, state = run_demo2robot(problem, repeat)
     runs.append(d2r)
+    print("solving: demo2robot with the Huber kernel ...", flush=True)
+    robust, rounds = run_robust(problem, repeat)
     print("solving: GTSAM Gauss-Newton ...", flush=True)
     runs.append(run_gtsam_gauss_newton(graph, values, repeat))
     skipped = n > skip_lm_above
@@ -538,7 +556,9 @@ def measure(
             _position_rms(state.obj, bench.true_obj),
         ),
     }
-    return SizeResult(n, bench, build, to_g, repeat, (c_d2r, c_gtsam), runs, skipped, rms)
+    return SizeResult(
+        n, bench, build, to_g, repeat, (c_d2r, c_gtsam), runs, skipped, rms, robust, rounds
+    )
 
 
 def report(results: Sequence[SizeResult]) -> bool:
@@ -598,6 +618,15 @@ def report(results: Sequence[SizeResult]) -> bool:
         ratio = scaling[0]
         print(f"demo2robot t({large.n})/t({small.n}) = {ratio:.2f} for {frames:.3g}x the frames")
 
+    print("\nrobust kernel (Huber on the unary edges) against plain least squares")
+    for r in results:
+        if r.robust is not None:
+            print(
+                f"{r.n:>7}  {r.robust.seconds:.4f} s ({r.robust.iterations} iterations, "
+                f"{r.robust_rounds} reweighting rounds) vs {r.demo2robot.seconds:.4f} s "
+                f"({r.demo2robot.iterations}): {r.robust.seconds / r.demo2robot.seconds:.2f}x"
+            )
+
     print("\ntargets")
     ok = True
 
@@ -616,6 +645,16 @@ def report(results: Sequence[SizeResult]) -> bool:
         all(r.speedup >= TARGET_SPEEDUP for r in results),
         f"demo2robot >= {TARGET_SPEEDUP:g}x faster than GTSAM's fastest path: {speed}",
     )
+    robust = [r for r in results if r.robust is not None]
+    if robust:
+        ratios = ", ".join(
+            f"n={r.n}: {r.robust.seconds / r.demo2robot.seconds:.2f}x"  # type: ignore[union-attr]
+            for r in robust
+        )
+        verdict(
+            all(r.robust.seconds <= TARGET_ROBUST * r.demo2robot.seconds for r in robust),  # type: ignore[union-attr]
+            f"robust kernel at most {TARGET_ROBUST:g}x the plain solve: {ratios}",
+        )
     if scaling is None:
         print("  [N/A ] scaling: needs two sizes")
     else:

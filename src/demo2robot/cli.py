@@ -16,7 +16,7 @@ from typing import Annotated, Any, TypeVar
 import numpy as np
 import typer
 
-from demo2robot.correct import CorrectOptions
+from demo2robot.correct import KERNELS, CorrectOptions, RobustOptions
 from demo2robot.errors import InputError
 from demo2robot.pipeline import (
     CorrectedDemonstration,
@@ -75,16 +75,29 @@ ObjectSigma = Annotated[
     tuple[float, float],
     typer.Option("--object-sigma", help="Object tracker accuracy: metres and degrees."),
 ]
+Kernel = Annotated[
+    str,
+    typer.Option(
+        "--kernel",
+        help="Robust kernel on the observations: huber, cauchy, or none (the paper's plain "
+        "least squares, no outlier screening).",
+    ),
+]
 
 
 def _options(
-    delta_p: float, hand_sigma: tuple[float, float], object_sigma: tuple[float, float]
+    delta_p: float,
+    hand_sigma: tuple[float, float],
+    object_sigma: tuple[float, float],
+    kernel: str = "huber",
 ) -> PipelineOptions:
     checks = [("--delta-p", delta_p), *(("--hand-sigma", v) for v in hand_sigma)]
     checks += [("--object-sigma", v) for v in object_sigma]
     for name, value in checks:
         if not np.isfinite(value) or value <= 0:
             raise InputError(f"{name} must be positive, got {value}")
+    if kernel not in KERNELS:
+        raise InputError(f"--kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
     return PipelineOptions(
         segment=SegmentOptions(delta_p=delta_p),
         correct=CorrectOptions(
@@ -92,6 +105,7 @@ def _options(
             hand_sigma_rotation=float(np.deg2rad(hand_sigma[1])),
             object_sigma_position=object_sigma[0],
             object_sigma_rotation=float(np.deg2rad(object_sigma[1])),
+            robust=RobustOptions(kernel=kernel),
         ),
     )
 
@@ -99,10 +113,16 @@ def _options(
 def _report(demo: CorrectedDemonstration, out: Path) -> None:
     s = demo.result.summary
     n_seg = len(demo.result.segments)
+    found = demo.outliers()
+    outliers = (
+        f"{found['hand']} hand and {found['object']} object outliers not used; "
+        if demo.result.kernel != "none"
+        else ""
+    )
     typer.echo(
         f"{len(demo.hand)} stamps, {n_seg} manipulation segment{'s' * (n_seg != 1)}; "
-        f"LM {s.iterations} iterations, cost {s.initial_cost:.6g} -> {s.final_cost:.6g} "
-        f"({s.seconds * 1e3:.0f} ms); wrote {out}"
+        f"{outliers}LM ({demo.result.kernel}) {s.iterations} iterations, cost "
+        f"{s.initial_cost:.6g} -> {s.final_cost:.6g} ({s.seconds * 1e3:.0f} ms); wrote {out}"
     )
 
 
@@ -115,6 +135,7 @@ def correct_cmd(
     delta_p: DeltaP = 0.002,
     hand_sigma: HandSigma = (0.005, 3.0),
     object_sigma: ObjectSigma = (0.002, 1.5),
+    kernel: Kernel = "huber",
     figure: Annotated[bool, typer.Option(help="Also write correction.png.")] = False,
 ) -> None:
     """Time-match, segment and correct a hand/object pair (paper §IV).
@@ -122,7 +143,7 @@ def correct_cmd(
     Writes OUT/hand.tum, OUT/object.tum (one timeline), OUT/segments.csv and OUT/grasp.json,
     all or nothing.
     """
-    opts = _options(delta_p, hand_sigma, object_sigma)
+    opts = _options(delta_p, hand_sigma, object_sigma, kernel)
     demo = correct_files(hand, obj, opts)
     writers = [functools.partial(_write_figure, demo, opts.segment.delta_p, None)] if figure else []
     _report(demo, write_outputs(demo, out, writers))

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from demo2robot.align import match
 from demo2robot.correct import CorrectionResult, CorrectOptions, correct
 from demo2robot.correct.problem import mean_pose
@@ -18,6 +20,7 @@ from demo2robot.errors import InputError
 from demo2robot.io import read_corrected, read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
 from demo2robot.motion import MotionModel, MotionOptions, fit_motion_model, object_frame
+from demo2robot.outliers import ScreenOptions, screen
 from demo2robot.retarget import RobotTrajectory, follow_hand, retarget
 from demo2robot.se3 import SE3
 from demo2robot.segment import Segmentation, SegmentOptions, segment
@@ -35,10 +38,14 @@ class PipelineOptions:
 
     Attributes
     ----------
+    screen : ScreenOptions
+        Gross outliers of the raw streams (used unless the correction's kernel is
+        ``none``, the paper's plain least squares, which takes every sample as it is).
     segment : SegmentOptions
     correct : CorrectOptions
     """
 
+    screen: ScreenOptions = field(default_factory=ScreenOptions)
     segment: SegmentOptions = field(default_factory=SegmentOptions)
     correct: CorrectOptions = field(default_factory=CorrectOptions)
 
@@ -56,6 +63,8 @@ class CorrectedDemonstration:
     segmentation : Segmentation
     result : CorrectionResult
         Corrected trajectories and grasps.
+    screened_hand, screened_object : ndarray of bool
+        Per raw sample: a gross outlier found before time matching (:mod:`demo2robot.outliers`).
     """
 
     raw_hand: Trajectory
@@ -64,6 +73,15 @@ class CorrectedDemonstration:
     obj: Trajectory
     segmentation: Segmentation
     result: CorrectionResult
+    screened_hand: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    screened_object: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+    def outliers(self) -> dict[str, int]:
+        """Gross outliers per stream: found before matching plus dropped by the kernel."""
+        return {
+            "hand": int(self.screened_hand.sum() + self.result.hand_outliers.sum()),
+            "object": int(self.screened_object.sum() + self.result.object_outliers.sum()),
+        }
 
     def segment_times(self) -> list[tuple[float, float]]:
         """Stamps ``(start, end)`` of the manipulation segments."""
@@ -74,12 +92,19 @@ class CorrectedDemonstration:
 def correct_trajectories(
     raw_hand: Trajectory, raw_object: Trajectory, options: PipelineOptions | None = None
 ) -> CorrectedDemonstration:
-    """Time-match, segment and correct a raw hand/object pair (paper §IV)."""
+    """Screen, time-match, segment and correct a raw hand/object pair (paper §IV)."""
     opt = options or PipelineOptions()
-    hand, obj = match(raw_hand, raw_object)
+    clean_hand, clean_object = raw_hand, raw_object
+    out_hand, out_object = np.zeros(len(raw_hand), bool), np.zeros(len(raw_object), bool)
+    if opt.correct.robust.kernel != "none":
+        clean_hand, out_hand = screen(raw_hand, opt.screen)
+        clean_object, out_object = screen(raw_object, opt.screen)
+    hand, obj = match(clean_hand, clean_object)
     seg = segment(hand, obj, opt.segment)
     result = correct(hand, obj, seg, opt.correct)
-    return CorrectedDemonstration(raw_hand, raw_object, hand, obj, seg, result)
+    return CorrectedDemonstration(
+        raw_hand, raw_object, hand, obj, seg, result, out_hand, out_object
+    )
 
 
 def correct_files(
@@ -89,10 +114,12 @@ def correct_files(
     return correct_trajectories(read_trajectory(hand_path), read_trajectory(object_path), options)
 
 
-def solver_record(result: CorrectionResult) -> dict[str, Any]:
+def solver_record(demo: CorrectedDemonstration) -> dict[str, Any]:
     """The solver summary as plain data (for ``grasp.json``)."""
-    s = result.summary
+    s = demo.result.summary
     return {
+        "kernel": demo.result.kernel,
+        "outliers": demo.outliers(),
         "iterations": s.iterations,
         "initial_cost": s.initial_cost,
         "final_cost": s.final_cost,
@@ -120,7 +147,7 @@ def write_outputs(
             demo.segmentation.labels,
             demo.result.grasps,
             demo.segment_times(),
-            {"solver": solver_record(demo.result)},
+            {"solver": solver_record(demo)},
         )
         for writer in also:
             writer(tmp)

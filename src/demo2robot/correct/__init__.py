@@ -20,6 +20,7 @@ from demo2robot.correct.problem import (
     smoothness_sqrt_info,
     sqrt_information,
 )
+from demo2robot.correct.robust import KERNELS, RobustOptions, solve_robust
 from demo2robot.correct.solver import SolverOptions, SolverSummary, State, evaluate_cost, solve
 from demo2robot.se3 import SE3, between
 from demo2robot.segment import Segmentation
@@ -27,11 +28,13 @@ from demo2robot.smoothing import smooth_trajectory
 from demo2robot.trajectory import Trajectory
 
 __all__ = [
+    "KERNELS",
     "ChainEdges",
     "CorrectOptions",
     "CorrectionProblem",
     "CorrectionResult",
     "GraspEdges",
+    "RobustOptions",
     "SolverOptions",
     "SolverSummary",
     "State",
@@ -70,6 +73,9 @@ class CorrectOptions:
         ``1 / (1 + (dt / smooth_gap_time)^2)``.
     grasp_sigma_position, grasp_sigma_rotation : float
         How fixed the grasp is during manipulation (m, rad): the ternary edges.
+    robust : RobustOptions
+        The robust kernel on the unary edges (Huber by default; ``kernel="none"`` is the
+        paper's plain least squares).
     solver : SolverOptions
     """
 
@@ -86,6 +92,7 @@ class CorrectOptions:
     smooth_gap_time: float = 0.1
     grasp_sigma_position: float = 0.0005
     grasp_sigma_rotation: float = float(np.deg2rad(0.25))
+    robust: RobustOptions = field(default_factory=RobustOptions)
     solver: SolverOptions = field(default_factory=SolverOptions)
 
 
@@ -97,13 +104,19 @@ class CorrectionResult:
     ----------
     hand, obj : Trajectory
         Corrected ``T_world_hand`` and ``T_world_object`` on the matched timeline; the observed
-        masks are those of the input.
+        masks are those of the input, less the gross outliers the kernel dropped.
     grasps : SE3, length k
         ``T_object_hand`` of each manipulation segment, in time order.
     segments : list of slice
         Frame ranges of the manipulation segments, matching ``grasps``.
     summary : SolverSummary
     problem : CorrectionProblem
+    hand_outliers, object_outliers : ndarray of bool, shape (n,)
+        Frames whose observation the kernel dropped as a gross outlier.
+    rounds : int
+        Reweighting rounds of the kernel.
+    kernel : str
+        The kernel used.
     """
 
     hand: Trajectory
@@ -112,6 +125,10 @@ class CorrectionResult:
     segments: list[slice]
     summary: SolverSummary
     problem: CorrectionProblem
+    hand_outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    object_outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    rounds: int = 0
+    kernel: str = "none"
 
 
 def _unary(traj: Trajectory, sqrt_info: np.ndarray) -> UnaryEdges:
@@ -201,7 +218,8 @@ def correct(
     """Correct a time-matched, segmented hand/object pair (paper §IV-C).
 
     Fills observation gaps and makes the hand-in-object pose constant over each manipulation
-    segment, by minimising the graph of :func:`build_problem`.
+    segment, by minimising the graph of :func:`build_problem`, with the robust kernel of
+    ``options.robust`` on the observations (:func:`demo2robot.correct.robust.solve_robust`).
 
     Returns
     -------
@@ -209,12 +227,20 @@ def correct(
     """
     opt = options or CorrectOptions()
     problem = build_problem(hand, obj, segmentation, opt)
-    state, summary = solve(problem, opt.solver)
+    fit = solve_robust(problem, opt.robust, opt.solver)
+    n = len(hand)
+    dropped_hand, dropped_object = np.zeros(n, bool), np.zeros(n, bool)
+    dropped_hand[problem.hand_prior.index[fit.hand_outliers]] = True
+    dropped_object[problem.object_prior.index[fit.object_outliers]] = True
     return CorrectionResult(
-        hand=hand.with_poses(state.hand),
-        obj=obj.with_poses(state.obj),
-        grasps=state.grasp,
+        hand=hand.with_poses(fit.state.hand, hand.observed & ~dropped_hand),
+        obj=obj.with_poses(fit.state.obj, obj.observed & ~dropped_object),
+        grasps=fit.state.grasp,
         segments=segmentation.manipulation_slices,
-        summary=summary,
+        summary=fit.summary,
         problem=problem,
+        hand_outliers=dropped_hand,
+        object_outliers=dropped_object,
+        rounds=fit.rounds,
+        kernel=opt.robust.kernel,
     )

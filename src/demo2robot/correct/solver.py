@@ -21,9 +21,11 @@ promise; the gradient stays exact, so this changes the way to the optimum, not t
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -453,8 +455,15 @@ def compile_kernels() -> float:
     return seconds
 
 
+#: ``reweight(hand, obj)``: new weights of the unary edges (hand edges, then object edges) at
+#: these poses, or None when they have not changed
+Reweight = Callable[[SE3, SE3], "FloatArray | None"]
+
+
 def solve(
-    problem: CorrectionProblem, options: SolverOptions | None = None
+    problem: CorrectionProblem,
+    options: SolverOptions | None = None,
+    reweight: Reweight | None = None,
 ) -> tuple[State, SolverSummary]:
     """Minimise the graph's cost by Levenberg–Marquardt, starting at its initial values.
 
@@ -462,6 +471,11 @@ def solve(
     ----------
     problem : CorrectionProblem
     options : SolverOptions, optional
+    reweight : callable, optional
+        Iteratively reweighted least squares (a robust kernel,
+        :mod:`demo2robot.correct.robust`): after every accepted step it is given the poses and
+        may return new weights of the unary edges, which scale their information from then
+        on; the solve converges only at a step after which the weights stay.
 
     Returns
     -------
@@ -473,6 +487,7 @@ def solve(
     compile_kernels()
     t0 = time.perf_counter()
     edges = _prepare(problem)
+    base_L = edges.u_L
     V = _Vertices.of(State(problem.hand, problem.obj, problem.grasp))
     lin = _accumulate(edges, V, kernels.NORMAL)  # at V; the normal matrix only when fresh
     costs = [lin.cost]
@@ -522,6 +537,16 @@ def solve(
             if refreshed:
                 lam = max(lam / opt.lambda_factor, 1e-12)
             V, lin = Vc, trial
+            now = V.state() if reweight is not None else None
+            w = None if now is None or reweight is None else reweight(now.hand, now.obj)
+            if w is not None:  # the cost is another function now: linearise it here
+                edges = dataclasses.replace(
+                    edges, u_L=_contiguous(base_L * np.sqrt(w)[:, None, None])
+                )
+                lin = _accumulate(edges, V, kernels.NORMAL)
+                costs.append(lin.cost)
+                fresh = True
+                continue
             if decrease <= opt.relative_tolerance * costs[-2] or cost <= opt.absolute_tolerance:
                 converged = True
                 break

@@ -736,6 +736,12 @@ class TrackerOptions:
         Longest random gap (s).
     time_origin : float
         Absolute time (s, UNIX-like) at which the demonstration starts.
+    hand_outliers, object_outliers : float
+        Fraction of each stream's samples replaced by a gross tracker failure: half of them
+        (drawn at random) the pose turned half a turn about a random axis, the others the
+        position moved :attr:`outlier_jump_m` in a random direction. 0 by default.
+    outlier_jump_m : float
+        How far a jump outlier moves the position (m).
     """
 
     rate_hz: float = 30.0
@@ -753,6 +759,9 @@ class TrackerOptions:
     min_gap_s: float = 0.3
     max_gap_s: float = 1.5
     time_origin: float = 1.7e9
+    hand_outliers: float = 0.0
+    object_outliers: float = 0.0
+    outlier_jump_m: float = 0.3
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -784,6 +793,9 @@ class TrackerOptions:
             )
         if not math.isfinite(self.time_origin):
             raise ValueError(f"time_origin must be finite, got {self.time_origin!r}")
+        for name in ("hand_outliers", "object_outliers"):
+            if not 0 <= getattr(self, name) <= 0.5:
+                raise ValueError(f"{name} must lie in [0, 0.5], got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -837,6 +849,9 @@ class Demonstration:
         The task's scene, in the world frame (the numbers a physics scene is built from).
     seed : int
         The seed the demonstration was simulated with.
+    hand_outliers, object_outliers : ndarray of float
+        Stamps of the raw samples that are gross tracker failures
+        (:attr:`TrackerOptions.hand_outliers`), those an occlusion hides left out.
     """
 
     task: str
@@ -849,6 +864,8 @@ class Demonstration:
     gaps: tuple[Gap, ...]
     geometry: Geometry
     seed: int = 0
+    hand_outliers: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    object_outliers: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
     @property
     def start(self) -> float:
@@ -1062,6 +1079,23 @@ def _wobble(rng: np.random.Generator, opts: TrackerOptions, tau: FloatArray) -> 
     return SE3(Rotation.from_rotvec(w[:, 3:]).as_matrix(), w[:, :3])
 
 
+def _gross_failures(
+    rng: np.random.Generator, poses: SE3, fraction: float, opts: TrackerOptions
+) -> tuple[SE3, NDArray[np.intp]]:
+    """``poses`` with ``fraction`` of them replaced by gross tracker failures (a half turn
+    about a random axis, or a jump), and the indices replaced, sorted."""
+    n = len(poses)
+    bad = np.sort(rng.choice(n, size=round(fraction * n), replace=False))
+    R, p = poses.rotation.copy(), poses.translation.copy()
+    flip = rng.random(len(bad)) < 0.5
+    axes = rng.normal(size=(len(bad), 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    turn = Rotation.from_rotvec(np.pi * axes[flip]).as_matrix()
+    R[bad[flip]] = R[bad[flip]] @ turn
+    p[bad[~flip]] += opts.outlier_jump_m * axes[~flip]
+    return SE3(R, p), bad
+
+
 def _to_trajectory(
     rng: np.random.Generator, t: FloatArray, poses: SE3, flip_probability: float, name: str
 ) -> Trajectory:
@@ -1159,7 +1193,8 @@ def simulate(
         rng_hand_flip,
         rng_object_flip,
         rng_gaps,
-    ) = np.random.default_rng(seed).spawn(10)
+        rng_outliers,
+    ) = np.random.default_rng(seed).spawn(11)
 
     if geometry is None:
         geometry = _SAMPLERS[task](rng_geometry)
@@ -1205,6 +1240,12 @@ def simulate(
     object_meas = perturb(
         rng_object_noise, motion.object_at(tau_object), opts.object_noise_m, opts.object_noise_rad
     )
+    hand_bad = object_bad = np.zeros(0, dtype=np.intp)
+    if opts.hand_outliers or opts.object_outliers:
+        hand_meas, hand_bad = _gross_failures(rng_outliers, hand_meas, opts.hand_outliers, opts)
+        object_meas, object_bad = _gross_failures(
+            rng_outliers, object_meas, opts.object_outliers, opts
+        )
     hand = _to_trajectory(rng_hand_flip, t0 + tau_hand, hand_meas, opts.flip_probability, "hand")
     obj = _to_trajectory(
         rng_object_flip, t0 + tau_object, object_meas, opts.flip_probability, "object"
@@ -1247,6 +1288,8 @@ def simulate(
         gaps=gap_records,
         geometry=geometry,
         seed=seed,
+        hand_outliers=np.intersect1d(t0 + tau_hand[hand_bad], hand.timestamps),
+        object_outliers=np.intersect1d(t0 + tau_object[object_bad], obj.timestamps),
     )
 
 

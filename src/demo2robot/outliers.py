@@ -1,0 +1,135 @@
+"""Gross tracker outliers, found before anything else looks at a stream.
+
+A tracker that loses its target for a frame reports a pose flipped half a turn, or one tens of
+centimetres away; the paper's least squares would follow it, and the segmentation would see a
+burst of speed. Each raw stream is screened on its own: every sample is predicted from its
+neighbours, by interpolating between each pair of one of the ``neighbours`` samples before it
+and one of those after it, and it is an outlier when the median distance to those predictions
+exceeds ``max_position`` or the median angle exceeds ``max_rotation``. The median takes a few
+outliers among the neighbours in its stride. Outliers keep their stamp, are marked not
+observed, and get the pose interpolated between their observed neighbours, so that every later
+step treats them as a short occlusion.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from demo2robot.se3 import interpolate
+from demo2robot.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class ScreenOptions:
+    """When a sample is a gross outlier.
+
+    Attributes
+    ----------
+    max_position : float
+        Metres: the median distance of a sample to its predictions above which it is an
+        outlier. Far above what a hand moves off a straight line in a tenth of a second.
+    max_rotation : float
+        Radians: the same for the median angle.
+    neighbours : int
+        Samples on each side a sample is predicted from (pairs: ``neighbours ** 2``).
+    """
+
+    max_position: float = 0.08
+    max_rotation: float = float(np.deg2rad(40.0))
+    neighbours: int = 3
+
+    def __post_init__(self) -> None:
+        if not (self.max_position > 0 and self.max_rotation > 0 and self.neighbours >= 1):
+            raise ValueError("max_position, max_rotation and neighbours must be positive")
+
+
+def _scores(
+    t: NDArray[np.float64], P: NDArray[np.float64], R: NDArray[np.float64], opt: ScreenOptions
+) -> NDArray[np.float64]:
+    """How far each sample is off its neighbours' predictions, in units of the thresholds:
+    ``max(median distance / max_position, median angle / max_rotation)``; 0 for a sample
+    without a neighbour on both sides."""
+    k, m = opt.neighbours, len(t)
+    dist = np.full((m, k * k), np.nan)
+    angle = np.full((m, k * k), np.nan)
+    for a in range(1, k + 1):
+        for b in range(1, k + 1):
+            col = (a - 1) * k + (b - 1)
+            i = np.arange(a, m - b)  # samples with a neighbour a before and b after
+            if not len(i):
+                continue
+            lo, hi = i - a, i + b
+            s = ((t[i] - t[lo]) / (t[hi] - t[lo]))[:, None]
+            dist[i, col] = np.linalg.norm(P[lo] + s * (P[hi] - P[lo]) - P[i], axis=1)
+            # the rotation predicted by slerp, R_lo Exp(s Log(R_lo' R_hi)), against the sample's
+            step = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[lo], R[hi])).as_rotvec()
+            predicted = R[lo] @ Rotation.from_rotvec(s * step).as_matrix()
+            off = np.einsum("kji,kjl->kil", predicted, R[i])
+            angle[i, col] = Rotation.from_matrix(off).magnitude()
+    judged = ~np.isnan(dist).all(axis=1)
+    score = np.zeros(m)
+    score[judged] = np.maximum(
+        np.nanmedian(dist[judged], axis=1) / opt.max_position,
+        np.nanmedian(angle[judged], axis=1) / opt.max_rotation,
+    )
+    return score
+
+
+def find_outliers(trajectory: Trajectory, options: ScreenOptions | None = None) -> BoolArray:
+    """Which observed samples of a raw stream are gross outliers, shape (n,).
+
+    Found in passes: each flags the samples above the thresholds that are the worst among
+    their ``neighbours`` on either side, and the next pass judges the rest without them, so
+    that two outliers side by side do not make their good neighbours look bad. A sample
+    without an observed sample on one side is never called an outlier (there is nothing to
+    compare it with).
+    """
+    opt = options or ScreenOptions()
+    out = np.zeros(len(trajectory), dtype=bool)
+    keep = np.flatnonzero(trajectory.observed)
+    rotations = trajectory.poses.rotation
+    while len(keep) >= 3:
+        score = _scores(
+            trajectory.timestamps[keep], trajectory.positions[keep], rotations[keep], opt
+        )
+        k = opt.neighbours
+        padded = np.pad(score, k)
+        window = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1)
+        worst = (score > 1.0) & (score >= window.max(axis=1))
+        if not worst.any():
+            break
+        out[keep[worst]] = True
+        keep = keep[~worst]
+    return out
+
+
+def screen(
+    trajectory: Trajectory, options: ScreenOptions | None = None
+) -> tuple[Trajectory, BoolArray]:
+    """A raw stream with its gross outliers (:func:`find_outliers`) marked not observed and
+    their poses interpolated between the observed samples around them; and the outlier mask.
+    """
+    outliers = find_outliers(trajectory, options)
+    if not outliers.any():
+        return trajectory, outliers
+    keep = trajectory.observed & ~outliers
+    t = trajectory.timestamps
+    poses = interpolate(t[keep], trajectory.poses[keep], np.clip(t, t[keep][0], t[keep][-1]))
+    log.info(
+        "%s: %d gross outliers of %d samples marked not observed",
+        trajectory.name or "stream",
+        int(outliers.sum()),
+        len(trajectory),
+    )
+    positions = np.where(outliers[:, None], poses.translation, trajectory.positions)
+    quats = np.where(outliers[:, None], poses.quat_xyzw, trajectory.quat_xyzw)
+    return Trajectory(t, positions, quats, keep, trajectory.name), outliers
