@@ -107,4 +107,4 @@ def test_learn_and_generate_on_the_command_line(tmp_path, with_plot):
     bad = runner.invoke(
         app, ["generate", str(mesh), "--object-pose", *map(str, values), "-o", str(tmp_path / "y")]
     )
-    assert bad.exit_code == 2 and "not valid JSON" in bad.output
+    assert bad.exit_code == 2 and "not a text file" in bad.output

@@ -363,8 +363,9 @@ def learn_cmd(
     from demo2robot.grasp import load_gripper, load_object
     from demo2robot.io.outputs import atomic_files
     from demo2robot.motion import write_model
-    from demo2robot.pipeline import learn
+    from demo2robot.pipeline import demonstration_folders, learn
 
+    demonstration_folders(demos)  # every input checked before the progress bar starts
     spec = load_gripper(gripper)
     model = load_object(mesh)
     with Progress(transient=True) as bar:

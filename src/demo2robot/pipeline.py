@@ -178,6 +178,23 @@ def load_demonstrated_grasps(folders: Sequence[str | Path]) -> SE3:
     return SE3.concatenate(parts)
 
 
+def demonstration_folders(folders: Sequence[str | Path]) -> list[Path]:
+    """The folders as paths, once each is checked to hold ``hand.tum`` and ``object.tum``.
+
+    Raises
+    ------
+    InputError
+        Naming the first folder that does not, or if there are none.
+    """
+    if not folders:
+        raise InputError("no demonstration folder given")
+    out = [Path(f) for f in folders]
+    for folder in out:
+        if not all((folder / name).is_file() for name in ("hand.tum", "object.tum")):
+            raise InputError("not a demonstration folder (hand.tum, object.tum)", folder)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class LearnedTask:
     """Everything :func:`learn` produced.
@@ -258,15 +275,12 @@ def learn(
         score_grasp,
     )
 
-    if not folders:
-        raise InputError("no demonstration folder given")
     clock = time.perf_counter()
     seconds: dict[str, float] = {}
+    demonstration_folders(folders)  # all of them before any work
     demos = []
     for i, folder in enumerate(folders):
         folder = Path(folder)
-        if not folder.is_dir():
-            raise InputError("not a demonstration folder (hand.tum, object.tum)", folder)
         demos.append(correct_files(folder / "hand.tum", folder / "object.tum", options))
         if progress is not None:
             progress(i, folder)

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from demo2robot.errors import InputError
+from demo2robot.io.tum import read_text
 from demo2robot.se3 import SE3
 
 FloatArray = NDArray[np.float64]
@@ -197,10 +198,7 @@ def load_gripper(name_or_path: str | Path = DEFAULT_GRIPPER) -> GripperSpec:
         if not path.is_file():
             known = ", ".join(presets())
             raise InputError(f"no such gripper preset or file (presets: {known})", path)
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"cannot read the spec: {exc}", path) from None
+        text = read_text(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from demo2robot.errors import InputError
-from demo2robot.io.tum import write_segments_csv, write_tum
+from demo2robot.io.tum import read_text, write_segments_csv, write_tum
 from demo2robot.se3 import SE3
 from demo2robot.trajectory import Trajectory
 
@@ -121,12 +121,9 @@ def read_json(path: str | Path) -> Any:
         If the file cannot be read, is not text, or is not JSON (naming the line).
     """
     path = Path(path)
+    text = read_text(path)
     try:
-        return json.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"cannot read file: {exc.strerror}", path) from None
-    except UnicodeDecodeError:
-        raise InputError("not valid JSON: not a text file", path) from None
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
 

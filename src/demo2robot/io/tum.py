@@ -96,6 +96,24 @@ def _looks_like_csv(text: str) -> bool:
     return False
 
 
+def read_text(path: Path) -> str:
+    """A text file's content (a BOM from spreadsheet exports dropped).
+
+    Raises
+    ------
+    InputError
+        Naming the file: it cannot be read, or it is not UTF-8 text.
+    """
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"not a text file (undecodable byte at offset {exc.start})", path
+        ) from None
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror or exc}", path) from None
+
+
 def read_trajectory(path: str | Path) -> Trajectory:
     """Read a TUM or CSV trajectory file.
 
@@ -115,11 +133,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
         number, NaN/inf, a zero quaternion, duplicate or decreasing timestamps, or no pose at all.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")  # a BOM from spreadsheet exports is dropped
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise InputError(f"cannot read file: {reason}", path) from None
+    text = read_text(path)
     rows, lines = _csv_rows(text, path) if _looks_like_csv(text) else _tum_rows(text, path)
     if not rows:
         raise InputError("no poses in file", path)
@@ -128,7 +142,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
     if (dt <= 0).any():
         i = int(np.argmax(dt <= 0)) + 1
         what = "duplicate" if dt[i - 1] == 0 else "decreasing"
-        raise InputError(f"{what} timestamp {data[i, 0]!r}", path, lines[i])
+        raise InputError(f"{what} timestamp {data[i, 0]:.9g}", path, lines[i])
     return Trajectory.from_array(data, name=str(path))
 
 
@@ -174,11 +188,7 @@ def read_segments_csv(path: str | Path) -> tuple[np.ndarray, list[str]]:
         that is not a number or not increasing, an unknown label, or no rows.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise InputError(f"cannot read file: {reason}", path) from None
+    text = read_text(path)
     reader = csv.reader(io.StringIO(text))
     header = [h.strip() for h in next(reader, [])]
     if "timestamp" not in header or "segment" not in header:
