@@ -54,14 +54,39 @@ def _guard(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+#: set by ``--reproducible``: wall-clock durations in output files are written as 0
+_REPRODUCIBLE = {"on": False}
+
+
 @app.callback()
 def _main(
     verbose: Annotated[
         int, typer.Option("--verbose", "-v", count=True, help="More logging (-v info, -vv debug).")
     ] = 0,
+    reproducible: Annotated[
+        bool,
+        typer.Option(
+            "--reproducible",
+            help="Write the wall-clock durations that grasp.json and results.json carry as 0, "
+            "so that the same inputs and options give byte-identical files.",
+        ),
+    ] = False,
 ) -> None:
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", force=True)
+    _REPRODUCIBLE["on"] = reproducible
+
+
+def _durations(record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` with its ``seconds`` and ``timings`` zeroed under ``--reproducible``."""
+    if not _REPRODUCIBLE["on"]:
+        return record
+    out = dict(record)
+    if "seconds" in out:
+        out["seconds"] = 0.0
+    if isinstance(out.get("timings"), dict):
+        out["timings"] = {k: 0.0 for k in out["timings"]}
+    return out
 
 
 DeltaP = Annotated[
@@ -294,7 +319,7 @@ def adapt_grasp_cmd(
     result = adapt_grasp(demonstrated, model, spec, options, planned)
     outputs = [out] if plot is None else [out, plot]
     with atomic_files(*outputs) as tmp:
-        write_grasp_json(tmp[0], {**result.record(), "gripper": spec.name})
+        write_grasp_json(tmp[0], _durations({**result.record(), "gripper": spec.name}))
         if plot is not None:
             from demo2robot.plots import grasp_figure
 
@@ -537,7 +562,7 @@ def experiment_cmd(
             figures = sorted(p.name for p in work.glob("fig*.png"))
             for name in figures:
                 shutil.copy2(work / name, tmp / name)
-            (tmp / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+            (tmp / "results.json").write_text(json.dumps(_durations(results), indent=1) + "\n")
             (tmp / "README.md").write_text(report_markdown(results, figures, note))
         shutil.rmtree(work)
     except OSError as exc:

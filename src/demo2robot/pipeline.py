@@ -115,7 +115,8 @@ def correct_files(
 
 
 def solver_record(demo: CorrectedDemonstration) -> dict[str, Any]:
-    """The solver summary as plain data (for ``grasp.json``)."""
+    """The solver summary as plain data (for ``grasp.json``); no wall-clock time, so that the
+    same inputs give the same file."""
     s = demo.result.summary
     return {
         "kernel": demo.result.kernel,
@@ -124,7 +125,6 @@ def solver_record(demo: CorrectedDemonstration) -> dict[str, Any]:
         "initial_cost": s.initial_cost,
         "final_cost": s.final_cost,
         "converged": s.converged,
-        "seconds": s.seconds,
     }
 
 
