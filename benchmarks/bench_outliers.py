@@ -32,28 +32,21 @@ from collections.abc import Sequence
 import numpy as np
 
 from demo2robot.correct import CorrectOptions, RobustOptions
-from demo2robot.evaluation import GroundTruth, rmse
+from demo2robot.evaluation import GroundTruth, gap_and_object_errors
 from demo2robot.pipeline import PipelineOptions, correct_trajectories
-from demo2robot.sim import TASKS, TrackerOptions, simulate
+from demo2robot.sim import TASKS, Demonstration, TrackerOptions, simulate
 
 TARGET = 1.5
 BAD = TrackerOptions(hand_outliers=0.03, object_outliers=0.05)
 
 
-def errors(demo, kernel):  # type: ignore[no-untyped-def]
+def errors(demo: Demonstration, kernel: str) -> tuple[float, float, dict[str, int]]:
     """Hand RMS inside the forced occlusion, object RMS overall (m), outliers found."""
     options = PipelineOptions(correct=CorrectOptions(robust=RobustOptions(kernel=kernel)))
     result = correct_trajectories(demo.hand, demo.object, options)
     truth = GroundTruth(demo.truth_hand, demo.truth_object, list(demo.segments))
-    t = result.hand.timestamps
-    hand, obj = truth.poses_at(t)
     gap = next(g for g in demo.gaps if g.stream == "hand" and g.duration >= 0.99)
-    inside = (t > gap.start) & (t < gap.end)
-    return (
-        rmse(result.result.hand.positions[inside], hand.translation[inside]),
-        rmse(result.result.obj.positions, obj.translation),
-        result.outliers(),
-    )
+    return (*gap_and_object_errors(result, truth, (gap.start, gap.end)), result.outliers())
 
 
 def main(argv: Sequence[str] | None = None) -> int:

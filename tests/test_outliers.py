@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from demo2robot.cli import app
 from demo2robot.correct import CorrectOptions, RobustOptions, solve
 from demo2robot.correct.robust import residual_norms, solve_robust, weights
-from demo2robot.evaluation import GroundTruth, rmse
+from demo2robot.evaluation import GroundTruth, gap_and_object_errors
 from demo2robot.outliers import find_outliers, screen
 from demo2robot.pipeline import PipelineOptions, correct_trajectories
 from demo2robot.se3 import SE3
@@ -116,15 +116,8 @@ def _errors(demo, kernel):
     options = PipelineOptions(correct=CorrectOptions(robust=RobustOptions(kernel=kernel)))
     result = correct_trajectories(demo.hand, demo.object, options)
     truth = GroundTruth(demo.truth_hand, demo.truth_object, list(demo.segments))
-    t = result.hand.timestamps
-    hand_truth, object_truth = truth.poses_at(t)
     gap = next(g for g in demo.gaps if g.stream == "hand" and g.duration >= 0.99)
-    inside = (t > gap.start) & (t < gap.end)
-    return (
-        rmse(result.result.hand.positions[inside], hand_truth.translation[inside]),
-        rmse(result.result.obj.positions, object_truth.translation),
-        result,
-    )
+    return (*gap_and_object_errors(result, truth, (gap.start, gap.end)), result)
 
 
 @pytest.mark.parametrize("task", ["door", "drawer", "cereal"])

@@ -156,6 +156,20 @@ def compare_to_truth(demo: CorrectedDemonstration, truth: GroundTruth) -> TruthC
     )
 
 
+def gap_and_object_errors(
+    result: CorrectedDemonstration, truth: GroundTruth, gap: tuple[float, float]
+) -> tuple[float, float]:
+    """Position RMS errors (m) of a correction: the hand at the stamps inside ``gap`` (an
+    occlusion, absolute times), and the object at every stamp."""
+    t = result.hand.timestamps
+    hand, obj = truth.poses_at(t)
+    inside = (t > gap[0]) & (t < gap[1])
+    return (
+        rmse(result.result.hand.positions[inside], hand.translation[inside]),
+        rmse(result.result.obj.positions, obj.translation),
+    )
+
+
 @dataclass(frozen=True)
 class ArcCheck:
     """How a generated door opening compares with the door's true arc.
