@@ -16,6 +16,7 @@ from demo2robot.example import example_folder
 runner = CliRunner()
 EXAMPLE = example_folder()
 POSE = "0.9 0.1 0.2 0 0 0.38 0.92".split()
+TCP = "/demo2robot/tcp"
 
 
 def run_all(root: Path, reproducible: bool) -> None:
@@ -38,6 +39,10 @@ def run_all(root: Path, reproducible: bool) -> None:
         ["sample-grasps", "--mesh", "demos/door.stl", "-o", "samples.json"],
         ["learn", "demos/door00", "demos/door01", "--mesh", "demos/door.stl", "-o", "model.json"],
         ["generate", "model.json", "--object-pose", *POSE, "-o", "generated"],
+        ["export", "generated", "--to", "motion.bag"],
+        ["export", "generated", "--to", "motion_mcap", "--storage", "mcap"],
+        ["export", "generated", "--to", "motion_sqlite"],
+        ["import", "motion.bag", "--hand", TCP, "--object", TCP, "-o", "imported"],
         ["demo", "-o", "demo"],
         ["experiment", "--quick", "--tasks", "slide", "-o", "report"],
     ]

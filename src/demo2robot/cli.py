@@ -482,6 +482,98 @@ def demonstrate_cmd(
     typer.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
 
 
+@app.command("import")
+@_guard
+def import_cmd(
+    bag: Annotated[
+        Path, typer.Argument(help="A ROS 1 .bag, or a ROS 2 bag folder (SQLite or MCAP).")
+    ],
+    hand: Annotated[
+        str | None, typer.Option("--hand", help="Hand source: a pose topic or tf:PARENT:CHILD.")
+    ] = None,
+    obj: Annotated[
+        str | None, typer.Option("--object", help="Object source: a pose topic or tf:PARENT:CHILD.")
+    ] = None,
+    frame: Annotated[
+        str | None, typer.Option(help="Common frame (default: the frame of both sources).")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--output", "-o", help="Demonstration folder to write.")
+    ] = None,
+    list_sources: Annotated[
+        bool, typer.Option("--list", help="Print the bag's pose topics and tf frames.")
+    ] = False,
+) -> None:
+    """Read a recorded demonstration from a ROS bag into a demonstration folder (hand.tum,
+    object.tum), stamped with the messages' header stamps, in one frame. No ROS needed.
+    """
+    from demo2robot.io.outputs import atomic_directory
+    from demo2robot.io.rosbag import import_bag, list_bag
+    from demo2robot.io.tum import write_tum
+
+    if list_sources:
+        contents = list_bag(bag)
+        typer.echo("pose topics:" if contents.topics else "pose topics: none")
+        for topic, msgtype, count in contents.topics:
+            typer.echo(f"  {topic}  {msgtype}  {count} messages")
+        typer.echo("tf frames (use as tf:PARENT:CHILD):" if contents.frames else "tf frames: none")
+        for parent, child, count, static in contents.frames:
+            kind = "static" if static else f"{count} transforms"
+            typer.echo(f"  {parent} -> {child}  ({kind})")
+        return
+    if hand is None or obj is None or out is None:
+        raise InputError("give --hand, --object and -o (or --list to see the sources)", bag)
+    hand_traj, obj_traj, used = import_bag(bag, hand, obj, frame)
+    with atomic_directory(out) as tmp:
+        write_tum(tmp / "hand.tum", hand_traj, f"hand from {hand} in frame {used}")
+        write_tum(tmp / "object.tum", obj_traj, f"object from {obj} in frame {used}")
+    typer.echo(
+        f"{len(hand_traj)} hand and {len(obj_traj)} object poses in frame {used!r}; wrote {out}"
+    )
+
+
+@app.command("export")
+@_guard
+def export_cmd(
+    generated: Annotated[
+        Path, typer.Argument(help="Output folder of demo2robot generate (tcp.tum, segments.csv).")
+    ],
+    to: Annotated[
+        Path,
+        typer.Option("--to", help="Bag to write: NAME.bag for ROS 1, else a ROS 2 bag folder."),
+    ],
+    storage: Annotated[str, typer.Option(help="ROS 2 storage: sqlite3 or mcap.")] = "sqlite3",
+    frame: Annotated[str, typer.Option(help="frame_id of the poses.")] = "world",
+    start: Annotated[
+        float, typer.Option(help="Time (s) of the trajectory's first pose in the bag.")
+    ] = 0.0,
+) -> None:
+    """Write a generated robot trajectory as a ROS bag: /demo2robot/path (nav_msgs/Path),
+    /demo2robot/tcp (geometry_msgs/PoseStamped, one per pose, to replay) and
+    /demo2robot/gripper (std_msgs/String, open or closed, at every change)."""
+    import shutil
+    import tempfile
+
+    from demo2robot.io.outputs import read_robot_trajectory
+    from demo2robot.io.rosbag import write_trajectory_bag
+
+    if storage not in ("sqlite3", "mcap"):
+        raise InputError(f"--storage must be sqlite3 or mcap, got {storage!r}")
+    if not (np.isfinite(start) and start >= 0):
+        raise InputError(f"--start must be a time of at least 0 s, got {start}")
+    if to.exists():
+        raise InputError("exists already; a bag is never overwritten", to)
+    tcp, _, closed = read_robot_trajectory(generated)
+    parent = to.parent if str(to.parent) else Path(".")
+    with tempfile.TemporaryDirectory(prefix=f".{to.name}.", dir=parent) as tmp:
+        staged = Path(tmp) / to.name
+        times = tcp.timestamps - tcp.timestamps[0] + start
+        write_trajectory_bag(staged, times, tcp.poses, closed, frame, storage)
+        shutil.move(str(staged), str(to))
+    commands = int(np.count_nonzero(np.diff(closed.astype(int)))) + 1
+    typer.echo(f"{len(tcp)} poses, {commands} gripper commands; wrote {to}")
+
+
 @app.command("experiment")
 @_guard
 def experiment_cmd(

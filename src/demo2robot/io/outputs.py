@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import shutil
@@ -14,7 +16,13 @@ from typing import Any
 import numpy as np
 
 from demo2robot.errors import InputError
-from demo2robot.io.tum import read_text, write_segments_csv, write_tum
+from demo2robot.io.tum import (
+    read_segments_csv,
+    read_text,
+    read_trajectory,
+    write_segments_csv,
+    write_tum,
+)
 from demo2robot.se3 import SE3
 from demo2robot.trajectory import Trajectory
 
@@ -234,3 +242,45 @@ def write_robot_trajectory(
         fh.write("timestamp,segment,gripper\n")
         for t, label, c in zip(timestamps, labels, closed, strict=True):
             fh.write(f"{t:.9f},{label},{'closed' if c else 'open'}\n")
+
+
+def read_robot_trajectory(folder: str | Path) -> tuple[Trajectory, list[str], np.ndarray]:
+    """Read the output folder of ``demo2robot generate`` (:func:`write_robot_trajectory`).
+
+    Returns
+    -------
+    tcp : Trajectory
+        ``T_world_tcp``.
+    labels : list of str
+    closed : ndarray of bool
+        The gripper command at each stamp.
+
+    Raises
+    ------
+    InputError
+        Naming the file and line: a missing or bad file, a gripper value other than ``open``
+        or ``closed``, segments not on the timeline of ``tcp.tum``.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError("not a folder (expected the output of demo2robot generate)", folder)
+    tcp = read_trajectory(folder / "tcp.tum")
+    stamps, labels = read_segments_csv(folder / "segments.csv")
+    rows = list(csv.reader(io.StringIO(read_text(folder / "segments.csv"))))
+    header = [h.strip() for h in rows[0]]
+    if "gripper" not in header:
+        raise InputError("expected a gripper column", folder / "segments.csv", 1)
+    k = header.index("gripper")
+    closed = []
+    for lineno, row in enumerate(rows[1:], start=2):
+        if not row or not "".join(row).strip():
+            continue
+        value = row[k].strip()
+        if value not in ("open", "closed"):
+            raise InputError(
+                f"gripper must be open or closed, got {value!r}", folder / "segments.csv", lineno
+            )
+        closed.append(value == "closed")
+    if len(stamps) != len(tcp) or not np.allclose(stamps, tcp.timestamps, rtol=0, atol=1e-6):
+        raise InputError("segments.csv is not on the timeline of tcp.tum", folder)
+    return tcp, labels, np.asarray(closed, dtype=bool)

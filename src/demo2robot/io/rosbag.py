@@ -1,0 +1,370 @@
+"""ROS 1 and ROS 2 bags in and out, without a ROS installation (through ``rosbags``).
+
+In: a demonstration as a robot records it. A *source* is a topic of
+``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``, ``TransformStamped`` or
+``nav_msgs/Odometry``, or a frame of the recorded transform tree written ``tf:PARENT:CHILD``
+(``/tf`` and ``/tf_static``, chains of transforms included). Every pose is stamped with its
+message's header stamp, not the recording time, and brought into one common frame through the
+tree: ``frame``, or by default the frame both sources are given in.
+
+Out: a generated robot trajectory (the output folder of ``demo2robot generate``) as a bag: the
+TCP poses as ``nav_msgs/Path`` (one message), as ``geometry_msgs/PoseStamped`` (one per pose, at
+its time, to replay) and the gripper command as ``std_msgs/String`` (``open``/``closed``, at
+every change).
+
+Bags: a ``.bag`` file is ROS 1; a folder (with ``metadata.yaml``) or an ``.mcap``/``.db3`` file
+inside one is ROS 2 (SQLite or MCAP storage).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import defaultdict
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from demo2robot.errors import InputError
+from demo2robot.se3 import SE3, interpolate
+from demo2robot.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+#: message types a pose source may have, by their ROS 2 names
+POSE_TYPES = (
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "geometry_msgs/msg/TransformStamped",
+    "nav_msgs/msg/Odometry",
+)
+TF_TOPICS = ("/tf", "/tf_static")
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+
+
+def _stamp(header: Any) -> float:
+    return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
+
+
+def _pose_of(msg: Any, msgtype: str) -> tuple[float, str, np.ndarray]:
+    """(stamp, frame, [x y z qx qy qz qw]) of a pose message."""
+    if msgtype.endswith("TransformStamped"):
+        t, q = msg.transform.translation, msg.transform.rotation
+    else:
+        pose = (
+            msg.pose.pose if msgtype.endswith(("WithCovarianceStamped", "Odometry")) else msg.pose
+        )
+        t, q = pose.position, pose.orientation
+    row = np.array([t.x, t.y, t.z, q.x, q.y, q.z, q.w], dtype=np.float64)
+    return _stamp(msg.header), str(msg.header.frame_id).lstrip("/"), row
+
+
+@contextmanager
+def _open(bag: Path) -> Iterator[Any]:
+    """An open ``AnyReader`` on a ROS 1 ``.bag`` or a ROS 2 bag folder (or a file in one)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(bag)
+    if path.is_file() and path.suffix in (".mcap", ".db3"):
+        path = path.parent
+    if not path.exists():
+        raise InputError("no such bag", bag)
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as exc:  # rosbags raises its own error types per format
+        raise InputError(f"not a ROS bag rosbags can read: {exc}", bag) from None
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+@dataclass(frozen=True)
+class BagContents:
+    """What a bag offers as pose sources.
+
+    Attributes
+    ----------
+    topics : list of (topic, type, messages)
+        Topics of the pose types.
+    frames : list of (parent, child, transforms, static)
+        Edges of the transform tree.
+    """
+
+    topics: list[tuple[str, str, int]]
+    frames: list[tuple[str, str, int, bool]]
+
+
+class _Tree:
+    """The recorded transform tree: per edge (parent, child) its stamped transforms."""
+
+    def __init__(self) -> None:
+        self.edges: dict[tuple[str, str], list[tuple[float, np.ndarray]]] = defaultdict(list)
+        self.static: set[tuple[str, str]] = set()
+
+    def add(self, parent: str, child: str, stamp: float, row: np.ndarray, static: bool) -> None:
+        self.edges[(parent, child)].append((stamp, row))
+        if static:
+            self.static.add((parent, child))
+
+    def path(self, a: str, b: str) -> list[tuple[str, str, bool]] | None:
+        """Edges from frame ``a`` to frame ``b``: (parent, child, forward), or None."""
+        links: dict[str, list[tuple[str, tuple[str, str], bool]]] = defaultdict(list)
+        for parent, child in self.edges:
+            links[parent].append((child, (parent, child), True))
+            links[child].append((parent, (parent, child), False))
+        seen: dict[str, list[tuple[str, str, bool]]] = {a: []}
+        queue = [a]
+        while queue:
+            here = queue.pop(0)
+            if here == b:
+                return seen[here]
+            for there, edge, forward in links[here]:
+                if there not in seen:
+                    seen[there] = [*seen[here], (*edge, forward)]
+                    queue.append(there)
+        return None
+
+    def series(self, parent: str, child: str) -> tuple[np.ndarray, SE3]:
+        items = sorted(self.edges[(parent, child)], key=lambda x: x[0])
+        t = np.array([s for s, _ in items])
+        rows = np.array([r for _, r in items])
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        return t[keep], SE3.from_array(rows[keep])
+
+    def transform(self, a: str, b: str, at: np.ndarray, name: str) -> tuple[SE3, np.ndarray]:
+        """``T_a_b`` at the times ``at`` (interpolated; a static edge holds), and the mask of
+        the times every dynamic edge of the chain covers."""
+        chain = self.path(a, b)
+        if chain is None:
+            raise InputError(f"frame {b!r} is not connected to frame {a!r} in the tf tree", name)
+        out = SE3.identity(len(at))
+        ok = np.ones(len(at), dtype=bool)
+        for parent, child, forward in chain:
+            t, poses = self.series(parent, child)
+            if (parent, child) in self.static or len(t) == 1:
+                last = poses[len(poses) - 1 :]
+                step = SE3(
+                    np.repeat(last.rotation, len(at), 0), np.repeat(last.translation, len(at), 0)
+                )
+            else:
+                ok &= (at >= t[0]) & (at <= t[-1])
+                step = interpolate(t, poses, np.clip(at, t[0], t[-1]))
+            out = out @ (step if forward else step.inv())
+        return out, ok
+
+
+def _read(bag: Path) -> tuple[dict[str, tuple[str, list[Any]]], _Tree]:
+    """Every pose-type topic's (type, messages) and the tf tree of a bag."""
+    topics: dict[str, tuple[str, list[Any]]] = {}
+    tree = _Tree()
+    with _open(bag) as reader:
+        wanted = [c for c in reader.connections if c.msgtype in (*POSE_TYPES, TF_TYPE)]
+        for connection, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.msgtype == TF_TYPE:
+                static = connection.topic == "/tf_static"
+                for tf in msg.transforms:
+                    stamp, parent, row = _pose_of(tf, "geometry_msgs/msg/TransformStamped")
+                    tree.add(parent, str(tf.child_frame_id).lstrip("/"), stamp, row, static)
+            else:
+                topics.setdefault(connection.topic, (connection.msgtype, []))[1].append(msg)
+        for c in reader.connections:
+            if c.msgtype in POSE_TYPES:
+                topics.setdefault(c.topic, (c.msgtype, []))
+        others = {c.topic: c.msgtype for c in reader.connections if c.msgtype not in POSE_TYPES}
+    for topic, msgtype in others.items():
+        if topic not in TF_TOPICS:
+            topics.setdefault(topic, (msgtype, []))
+    return topics, tree
+
+
+def list_bag(bag: str | Path) -> BagContents:
+    """The pose topics and transform-tree edges a bag offers."""
+    topics, tree = _read(Path(bag))
+    return BagContents(
+        sorted((t, ty, len(m)) for t, (ty, m) in topics.items() if ty in POSE_TYPES),
+        sorted((p, c, len(v), (p, c) in tree.static) for (p, c), v in tree.edges.items()),
+    )
+
+
+@dataclass(frozen=True)
+class _Source:
+    """One source's poses in its own frame."""
+
+    name: str
+    frame: str
+    stamps: np.ndarray
+    poses: SE3
+
+
+def _source(spec: str, topics: dict[str, tuple[str, list[Any]]], tree: _Tree, bag: Path) -> _Source:
+    if spec.startswith("tf:"):
+        parts = spec.split(":")
+        if len(parts) != 3 or not parts[1] or not parts[2]:
+            raise InputError(f"a tf source is written tf:PARENT:CHILD, got {spec!r}", bag)
+        parent, child = parts[1].lstrip("/"), parts[2].lstrip("/")
+        chain = tree.path(parent, child)
+        if chain is None:
+            raise InputError(f"frame {child!r} is not connected to {parent!r} in the tf tree", bag)
+        dynamic = [(p, c) for p, c, _ in chain if (p, c) not in tree.static]
+        if not dynamic:
+            raise InputError(f"{spec}: every transform of the chain is static", bag)
+        # the times of the chain's edge nearest the child: the motion being tracked
+        stamps = tree.series(*dynamic[-1])[0]
+        poses, ok = tree.transform(parent, child, stamps, str(bag))
+        return _Source(spec, parent, stamps[ok], poses[np.flatnonzero(ok)])
+    if spec not in topics:
+        known = ", ".join(t for t, (ty, _) in topics.items() if ty in POSE_TYPES) or "none"
+        raise InputError(f"no topic {spec!r} (pose topics: {known})", bag)
+    msgtype, messages = topics[spec]
+    if msgtype not in POSE_TYPES:
+        raise InputError(f"topic {spec!r} has type {msgtype}, not a pose type", bag)
+    if not messages:
+        raise InputError(f"topic {spec!r} has no messages", bag)
+    read = [_pose_of(m, msgtype) for m in messages]
+    frames = {f for _, f, _ in read}
+    if len(frames) != 1:
+        raise InputError(f"topic {spec!r} changes frame ({', '.join(sorted(frames))})", bag)
+    order = np.argsort([s for s, _, _ in read], kind="stable")
+    stamps = np.array([read[i][0] for i in order])
+    rows = np.array([read[i][2] for i in order])
+    keep = np.concatenate([[True], np.diff(stamps) > 0])
+    if not keep.all():
+        log.warning(
+            "%s: %d messages with a repeated header stamp dropped", spec, int((~keep).sum())
+        )
+    return _Source(spec, frames.pop(), stamps[keep], SE3.from_array(rows[keep]))
+
+
+def import_bag(
+    bag: str | Path, hand: str, obj: str, frame: str | None = None
+) -> tuple[Trajectory, Trajectory, str]:
+    """The hand and object trajectories of a recorded demonstration, in one frame.
+
+    Parameters
+    ----------
+    bag : path
+        A ROS 1 ``.bag`` or a ROS 2 bag (folder, or its ``.db3``/``.mcap`` file).
+    hand, obj : str
+        Sources: a pose topic, or ``tf:PARENT:CHILD``.
+    frame : str, optional
+        The common frame; by default the frame both sources are given in (a topic's header
+        frame, a tf source's parent), which must then be the same.
+
+    Returns
+    -------
+    hand, obj : Trajectory
+    frame : str
+
+    Raises
+    ------
+    InputError
+        Naming the bag and the topic or frame: an unreadable bag, no such topic, a topic of
+        another type or without messages, a frame not connected to the tree.
+    """
+    path = Path(bag)
+    topics, tree = _read(path)
+    sources = [_source(s, topics, tree, path) for s in (hand, obj)]
+    if frame is None:
+        own = {s.frame for s in sources}
+        if len(own) != 1:
+            raise InputError(
+                f"the sources are in different frames ({', '.join(sorted(own))}); "
+                "choose one with --frame",
+                path,
+            )
+        frame = own.pop()
+    frame = frame.lstrip("/")
+    out = []
+    for s, name in zip(sources, ("hand", "object"), strict=True):
+        poses, stamps = s.poses, s.stamps
+        if s.frame != frame:
+            T, ok = tree.transform(frame, s.frame, stamps, str(path))
+            poses, stamps = (T @ poses)[np.flatnonzero(ok)], stamps[ok]
+        if len(stamps) < 2:
+            raise InputError(f"{s.name}: fewer than two poses in frame {frame!r}", path)
+        out.append(Trajectory.from_poses(stamps, poses, name=name))
+    log.info(
+        "imported %s: hand %d poses, object %d poses, frame %s",
+        path,
+        len(out[0]),
+        len(out[1]),
+        frame,
+    )
+    return out[0], out[1], frame
+
+
+def _ros_time(types: Any, seconds: float) -> Any:
+    sec = int(np.floor(seconds))
+    return types["builtin_interfaces/msg/Time"](sec=sec, nanosec=round((seconds - sec) * 1e9))
+
+
+def write_trajectory_bag(
+    out: str | Path,
+    timestamps: np.ndarray,
+    tcp: SE3,
+    gripper_closed: Sequence[bool] | np.ndarray,
+    frame: str = "world",
+    storage: str = "sqlite3",
+) -> None:
+    """A generated robot trajectory as a bag (see the module); ROS 1 if ``out`` ends in
+    ``.bag``, else a ROS 2 bag folder with ``storage`` ``sqlite3`` or ``mcap``."""
+    from rosbags.typesys import Stores, get_typestore
+
+    out = Path(out)
+    ros1 = out.suffix == ".bag"
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T = store.types
+    names = {
+        "path": "nav_msgs/msg/Path",
+        "pose": "geometry_msgs/msg/PoseStamped",
+        "gripper": "std_msgs/msg/String",
+    }
+
+    def header(t: float) -> Any:
+        fields = {"stamp": _ros_time(T, t), "frame_id": frame}
+        if ros1:
+            fields["seq"] = 0
+        return T["std_msgs/msg/Header"](**fields)
+
+    def pose(i: int) -> Any:
+        p, q = tcp.translation[i], tcp.quat_xyzw[i]
+        return T["geometry_msgs/msg/PoseStamped"](
+            header=header(float(timestamps[i])),
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+        )
+
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        writer: Any = Writer1(out)
+    else:
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as Writer2
+
+        plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
+        writer = Writer2(out, version=9, storage_plugin=plugin)
+    poses = [pose(i) for i in range(len(timestamps))]
+    closed = [bool(c) for c in gripper_closed]
+    with writer:
+        c_path = writer.add_connection("/demo2robot/path", names["path"], typestore=store)
+        c_pose = writer.add_connection("/demo2robot/tcp", names["pose"], typestore=store)
+        c_grip = writer.add_connection("/demo2robot/gripper", names["gripper"], typestore=store)
+        ns = [round(float(t) * 1e9) for t in timestamps]
+        path_msg = T[names["path"]](header=header(float(timestamps[0])), poses=poses)
+        writer.write(c_path, ns[0], serialize(path_msg, names["path"]))
+        for i, msg in enumerate(poses):
+            writer.write(c_pose, ns[i], serialize(msg, names["pose"]))
+            if i == 0 or closed[i] != closed[i - 1]:
+                command = T[names["gripper"]](data="closed" if closed[i] else "open")
+                writer.write(c_grip, ns[i], serialize(command, names["gripper"]))

@@ -1,0 +1,277 @@
+"""ROS bags in and out (issue #7): bags written with rosbags' own writers (ROS 1, ROS 2 SQLite
+and MCAP) from the simulated demonstrator are imported and give the same trajectories back,
+also when the hand is only known through a chain of two tf frames; a generated trajectory is
+exported and read back."""
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Writer2
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from typer.testing import CliRunner
+
+from demo2robot.cli import app
+from demo2robot.io import read_trajectory
+from demo2robot.io.outputs import write_robot_trajectory
+from demo2robot.io.rosbag import import_bag
+from demo2robot.se3 import SE3, interpolate
+from demo2robot.sim import simulate
+
+runner = CliRunner()
+#: the marker in the wrist frame: the static end of the hand's tf chain
+WRIST_TO_MARKER = SE3.from_pos_quat([0.01, -0.02, 0.05], [0.0, 0.0, 0.2588190, 0.9659258])
+#: the recorder writes each message this long after its header stamp
+DELAY = 0.25
+
+
+class Bag:
+    """A bag of one format: its typestore, message constructors and writer."""
+
+    def __init__(self, path, fmt):
+        self.ros1 = fmt == "ros1"
+        self.store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
+        if self.ros1:  # not in rosbags' noetic store: its definition, as ROS 1 has it
+            tf = "geometry_msgs/TransformStamped[] transforms"
+            self.store.register(get_types_from_msg(tf, "tf2_msgs/msg/TFMessage"))
+        self.T = self.store.types
+        if self.ros1:
+            self.writer = Writer1(path)
+        else:
+            plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+            self.writer = Writer2(path, version=9, storage_plugin=plugin)
+        self.serialize = self.store.serialize_ros1 if self.ros1 else self.store.serialize_cdr
+
+    def header(self, t, frame):
+        sec = int(np.floor(t))
+        stamp = self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=round((t - sec) * 1e9))
+        extra = {"seq": 0} if self.ros1 else {}
+        return self.T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame, **extra)
+
+    def pose(self, p, q):
+        T = self.T
+        return T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+
+    def transform(self, p, q):
+        T = self.T
+        return T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=p[2]),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+
+    def message(self, kind, t, frame, p, q, child=""):
+        T, h = self.T, self.header(t, frame)
+        if kind == "PoseStamped":
+            return T["geometry_msgs/msg/PoseStamped"](header=h, pose=self.pose(p, q))
+        if kind == "PoseWithCovarianceStamped":
+            with_cov = T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=self.pose(p, q), covariance=np.zeros(36)
+            )
+            return T["geometry_msgs/msg/PoseWithCovarianceStamped"](header=h, pose=with_cov)
+        if kind == "TransformStamped":
+            return T["geometry_msgs/msg/TransformStamped"](
+                header=h, child_frame_id=child, transform=self.transform(p, q)
+            )
+        assert kind == "Odometry"
+        zero = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        twist = T["geometry_msgs/msg/TwistWithCovariance"](
+            twist=T["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36)
+        )
+        pose = T["geometry_msgs/msg/PoseWithCovariance"](
+            pose=self.pose(p, q), covariance=np.zeros(36)
+        )
+        return T["nav_msgs/msg/Odometry"](header=h, child_frame_id=child, pose=pose, twist=twist)
+
+    def stream(self, topic, kind, trajectory, frame, child=""):
+        """One message per pose, recorded DELAY after its stamp."""
+        msgtype = f"nav_msgs/msg/{kind}" if kind == "Odometry" else f"geometry_msgs/msg/{kind}"
+        c = self.writer.add_connection(topic, msgtype, typestore=self.store)
+        for t, p, q in zip(
+            trajectory.timestamps, trajectory.positions, trajectory.quat_xyzw, strict=True
+        ):
+            msg = self.message(kind, t, frame, p, q, child)
+            self.writer.write(c, round((t + DELAY) * 1e9), self.serialize(msg, msgtype))
+
+    def tf(self, topic, edges):
+        """/tf or /tf_static: edges (parent, child, stamps, SE3)."""
+        msgtype = "tf2_msgs/msg/TFMessage"
+        c = self.writer.add_connection(topic, msgtype, typestore=self.store)
+        for parent, child, stamps, poses in edges:
+            for i, t in enumerate(stamps):
+                tf = self.message(
+                    "TransformStamped", t, parent, poses.translation[i], poses.quat_xyzw[i], child
+                )
+                msg = self.T[msgtype](transforms=[tf])
+                self.writer.write(c, round((t + DELAY) * 1e9), self.serialize(msg, msgtype))
+
+
+def write_bag(path, fmt, demo, layout, object_frame="camera"):
+    bag = Bag(path, fmt)
+    with bag.writer:
+        if layout == "topics":
+            bag.stream("/hand_pose", "PoseStamped", demo.hand, "camera")
+            bag.stream("/object_pose", "PoseWithCovarianceStamped", demo.object, object_frame)
+        else:  # the hand only through camera -> wrist (dynamic) -> marker (static)
+            wrist = demo.hand.poses @ WRIST_TO_MARKER.inv()
+            bag.tf("/tf", [("camera", "wrist", demo.hand.timestamps, wrist)])
+            bag.tf("/tf_static", [("wrist", "marker", demo.hand.timestamps[:1], WRIST_TO_MARKER)])
+            bag.stream("/object_odom", "Odometry", demo.object, "camera", "object")
+            empty = "geometry_msgs/msg/TransformStamped"
+            bag.writer.add_connection("/unused_pose", empty, typestore=bag.store)
+            bag.writer.add_connection("/chatter", "std_msgs/msg/String", typestore=bag.store)
+    return path
+
+
+def assert_same(imported, raw, atol=1e-12):
+    """The same poses, to ``atol`` (messages carry float64; a TUM file 9 digits), at the same
+    stamps (to the nanoseconds of a ROS time)."""
+    np.testing.assert_allclose(imported.timestamps, raw.timestamps, rtol=0, atol=2e-9)
+    np.testing.assert_allclose(imported.positions, raw.positions, rtol=0, atol=atol)
+    np.testing.assert_allclose(imported.poses.rotation, raw.poses.rotation, rtol=0, atol=atol)
+
+
+FORMATS = {"ros1": "demo.bag", "sqlite3": "demo_sqlite", "mcap": "demo_mcap"}
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return simulate("drawer", 3)
+
+
+@pytest.mark.parametrize("fmt", list(FORMATS))
+@pytest.mark.parametrize("layout", ["topics", "tf"])
+def test_imported_bags_give_the_recorded_trajectories_back(tmp_path, demo, fmt, layout):
+    bag = write_bag(tmp_path / FORMATS[fmt], fmt, demo, layout)
+    hand_source = "/hand_pose" if layout == "topics" else "tf:camera:marker"
+    object_source = "/object_pose" if layout == "topics" else "/object_odom"
+    hand, obj, frame = import_bag(bag, hand_source, object_source)
+    assert frame == "camera"
+    assert_same(hand, demo.hand)
+    assert_same(obj, demo.object)
+
+
+def test_import_on_the_command_line_and_its_listing(tmp_path, demo):
+    bag = write_bag(tmp_path / "chain.mcap.d", "mcap", demo, "tf")
+    out = tmp_path / "imported"
+    r = runner.invoke(
+        app,
+        [
+            "import",
+            str(bag),
+            "--hand",
+            "tf:camera:marker",
+            "--object",
+            "/object_odom",
+            "-o",
+            str(out),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert_same(read_trajectory(out / "hand.tum"), demo.hand, atol=1e-8)
+    assert_same(read_trajectory(out / "object.tum"), demo.object, atol=1e-8)
+    listing = runner.invoke(app, ["import", str(bag), "--list"])
+    assert listing.exit_code == 0, listing.output
+    assert "/object_odom  nav_msgs/msg/Odometry" in listing.output
+    assert "camera -> wrist" in listing.output and "wrist -> marker  (static)" in listing.output
+    # the imported demonstration is one demo2robot can correct
+    corrected = runner.invoke(
+        app, ["correct", str(out / "hand.tum"), str(out / "object.tum"), "-o", str(tmp_path / "c")]
+    )
+    assert corrected.exit_code == 0, corrected.output
+
+
+@pytest.mark.parametrize(
+    ("hand", "obj", "message"),
+    [
+        ("/nope", "/object_odom", "no topic '/nope'"),
+        ("/chatter", "/object_odom", "'/chatter' has type std_msgs/msg/String, not a pose type"),
+        ("/unused_pose", "/object_odom", "'/unused_pose' has no messages"),
+        ("tf:camera:nowhere", "/object_odom", "'nowhere' is not connected to 'camera'"),
+        ("tf:camera", "/object_odom", "tf:PARENT:CHILD"),
+        ("tf:wrist:marker", "/object_odom", "every transform of the chain is static"),
+    ],
+)
+def test_bad_sources_exit_2_naming_the_topic_or_frame(tmp_path, demo, hand, obj, message):
+    bag = write_bag(tmp_path / "bad.bag", "ros1", demo, "tf")
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["import", str(bag), "--hand", hand, "--object", obj, "-o", str(out)])
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not out.exists()
+
+
+def test_not_a_bag_and_different_frames(tmp_path, demo):
+    (tmp_path / "junk.bag").write_bytes(b"\x00" * 100)
+    r = runner.invoke(app, ["import", str(tmp_path / "junk.bag"), "--list"])
+    assert r.exit_code == 2 and "not a ROS bag" in r.stderr
+    # the object tracked in a frame of its own that no transform connects to the camera
+    bag = write_bag(tmp_path / "frames_sqlite", "sqlite3", demo, "topics", object_frame="table")
+    args = ["import", str(bag), "--hand", "/hand_pose", "--object", "/object_pose"]
+    r = runner.invoke(app, [*args, "-o", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "different frames (camera, table)" in r.stderr
+    r = runner.invoke(app, [*args, "--frame", "camera", "-o", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "'table' is not connected to frame 'camera'" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_frame_given_brings_both_sources_into_it_through_the_tree(tmp_path, demo):
+    bag = write_bag(tmp_path / "wrist.bag", "ros1", demo, "tf")
+    hand, obj, frame = import_bag(bag, "tf:camera:marker", "/object_odom", frame="wrist")
+    assert frame == "wrist" and len(hand) == len(demo.hand)
+    # in the wrist's frame the marker stands still
+    np.testing.assert_allclose(hand.positions - WRIST_TO_MARKER.translation, 0.0, atol=1e-12)
+    # and the object is where the camera saw it, seen from the wrist (inside the hand's span)
+    t = obj.timestamps
+    wrist = demo.hand.poses @ WRIST_TO_MARKER.inv()
+    expected = (
+        interpolate(demo.hand.timestamps, wrist, t).inv()
+        @ demo.object.poses[np.isin(demo.object.timestamps, t)]
+    )
+    np.testing.assert_allclose(obj.positions, expected.translation, atol=1e-9)
+
+
+@pytest.mark.parametrize("target", ["out.bag", "out_sqlite", "out_mcap"])
+def test_export_writes_the_generated_trajectory_for_replay(tmp_path, target):
+    n = 40
+    t = np.arange(n) / 30.0
+    tcp = SE3.from_pos_quat(
+        np.column_stack([t, 0.1 * t, np.zeros(n)]), np.tile([0, 0, 0, 1.0], (n, 1))
+    )
+    closed = (t > 0.4) & (t < 1.0)
+    labels = [
+        "reach" if t_ <= 0.4 else "manipulation" if c else "retreat"
+        for t_, c in zip(t, closed, strict=True)
+    ]
+    gen = tmp_path / "generated"
+    gen.mkdir()
+    write_robot_trajectory(gen, t, tcp, labels, closed)
+    storage = ["--storage", "mcap"] if target.endswith("mcap") else []
+    r = runner.invoke(
+        app, ["export", str(gen), "--to", str(tmp_path / target), "--start", "100", *storage]
+    )
+    assert r.exit_code == 0, r.output
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    with AnyReader([tmp_path / target], default_typestore=typestore) as reader:
+        got = {}
+        for c, stamp, raw in reader.messages():
+            got.setdefault(c.topic, []).append((stamp, reader.deserialize(raw, c.msgtype)))
+    ((_, path),) = got["/demo2robot/path"]
+    assert len(path.poses) == n
+    poses = got["/demo2robot/tcp"]
+    assert [s for s, _ in poses] == [round((100 + x) * 1e9) for x in t]
+    xs = [m.pose.position.x for _, m in poses]
+    np.testing.assert_allclose(xs, t, atol=1e-12)
+    commands = [(round(s * 1e-9 - 100, 6), m.data) for s, m in got["/demo2robot/gripper"]]
+    first_closed = t[np.argmax(closed)]
+    first_open = t[np.flatnonzero(closed)[-1] + 1]
+    assert commands == [
+        (0.0, "open"),
+        (round(first_closed, 6), "closed"),
+        (round(first_open, 6), "open"),
+    ]
+    again = runner.invoke(app, ["export", str(gen), "--to", str(tmp_path / target)])
+    assert again.exit_code == 2 and "never overwritten" in again.stderr
