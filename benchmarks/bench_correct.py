@@ -39,8 +39,8 @@ demo2robot at least 5x faster than GTSAM's fastest path at every size, and demo2
 growing at most 1.2x as fast as the frame count (10x frames -> at most 12x time).
 
 The robust kernel (issue #6) is timed on the same problem: ``solve_robust`` with the default
-Huber kernel (the plain solve, then reweighted warm-started rounds until the weights settle)
-against the plain ``solve``; target: at most 2x its time.
+Huber kernel (one LM solve that reweights the observation edges after every accepted step,
+until the weights settle) against the plain ``solve``; target: at most 2x its time.
 
 Run
 ---

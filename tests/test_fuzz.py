@@ -1,6 +1,6 @@
 """Fuzzing (issue #6): the readers fed random bytes and near-valid files, the pipeline fed
-random trajectories. Every case ends in a valid result or an InputError that names its
-source, never another exception. The number of examples is fixed per test so that the suite
+random trajectories. Every case ends in a valid result or an InputError (naming the file, for
+the readers), never another exception. The number of examples is fixed per test so that the suite
 keeps its time."""
 
 import json

@@ -12,10 +12,10 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from demo2robot.cli import app
-from demo2robot.correct import CorrectOptions, RobustOptions, solve
+from demo2robot.correct import CorrectOptions, RobustOptions, correct, solve
 from demo2robot.correct.robust import residual_norms, solve_robust, weights
 from demo2robot.evaluation import GroundTruth, gap_and_object_errors
-from demo2robot.outliers import find_outliers, screen
+from demo2robot.outliers import ScreenOptions, find_outliers, screen
 from demo2robot.pipeline import PipelineOptions, correct_trajectories
 from demo2robot.se3 import SE3
 from demo2robot.sim import TrackerOptions, simulate, write_demonstration
@@ -89,26 +89,31 @@ def test_kernel_weights():
 
 
 def test_the_kernel_keeps_one_bad_observation_from_pulling_the_result():
-    """A still object observed 30 times, one observation 10 cm off (not a gross outlier for
-    the screening, 50 sigma for the kernel)."""
+    """One object observation 6 cm off, below the screening's limit, in the matched input:
+    plain least squares follows it, the kernel drops it and the result is that of the input
+    without it (its smoothness edges rebuilt too)."""
     d = simulate("door", 0)
-    result = correct_trajectories(d.hand, d.object)
-    problem = result.result.problem
-    edges = problem.object_prior
-    bad = len(edges.index) // 2
-    moved = edges.measurement.translation.copy()
-    moved[bad] += [0.0, 0.0, 0.1]
-    corrupted = SE3(edges.measurement.rotation, moved)
-    problem = replace(problem, object_prior=replace(edges, measurement=corrupted))
-    plain = solve_robust(problem, RobustOptions(kernel="none"))
-    robust = solve_robust(problem, RobustOptions(kernel="huber"))
-    frame = edges.index[bad]
-    truth = d.truth_at(result.hand.timestamps[frame])[1].translation[0]
-    pulled = np.linalg.norm(plain.state.obj.translation[frame] - truth)
-    kept = np.linalg.norm(robust.state.obj.translation[frame] - truth)
-    assert pulled > 0.02 and kept < 0.005, (pulled, kept)
-    assert robust.object_outliers[bad] and robust.object_outliers.sum() == 1
-    assert residual_norms(edges, robust.state.obj).max() < 12.0  # the others fit
+    clean = correct_trajectories(d.hand, d.object)
+    hand, obj, seg = clean.hand, clean.obj, clean.segmentation
+    frame = int(np.flatnonzero(obj.observed)[len(obj) // 4])
+    moved = obj.positions.copy()
+    moved[frame] += [0.0, 0.0, 0.06]
+    bad = Trajectory(obj.timestamps, moved, obj.quat_xyzw, obj.observed, obj.name)
+    plain = correct(hand, bad, seg, CorrectOptions(robust=RobustOptions(kernel="none")))
+    robust = correct(hand, bad, seg, CorrectOptions(robust=RobustOptions(kernel="huber")))
+    unobserved = obj.observed.copy()
+    unobserved[frame] = False
+    without = correct(
+        hand, Trajectory(obj.timestamps, obj.positions, obj.quat_xyzw, unobserved), seg
+    )
+
+    def off(result):  # largest distance from the run without the bad observation, metres
+        return np.linalg.norm(result.obj.positions - without.obj.positions, axis=1).max()
+
+    assert off(plain) > 0.01, off(plain)
+    assert off(robust) < 0.001, off(robust)
+    assert robust.object_outliers.tolist() == [i == frame for i in range(len(obj))]
+    assert not robust.obj.observed[frame]
 
 
 def _errors(demo, kernel):
@@ -139,8 +144,14 @@ def test_outliers_do_not_pull_the_default_correction(task, seed):
     assert found["hand"] >= len(dirty.hand_outliers)
     assert found["object"] >= len(dirty.object_outliers)
     t = result.result.hand.timestamps
-    assert not result.result.obj.observed[np.isin(t, dirty.object_outliers)].any()
-    assert not result.result.hand.observed[np.isin(t, dirty.hand_outliers)].any()
+    for stamps, observed in (
+        (dirty.object_outliers, result.result.obj.observed),
+        (dirty.hand_outliers, result.result.hand.observed),
+    ):
+        on_timeline = np.isin(t, stamps)
+        # those inside the streams' common span are on the timeline, none of them observed
+        assert on_timeline.sum() >= len(stamps) - 2 and len(stamps) > 0
+        assert not observed[on_timeline].any()
 
 
 def test_the_robust_solve_ends_at_a_fixed_point_of_its_weights():
@@ -191,8 +202,10 @@ def test_correct_on_the_command_line_reports_and_unmarks_the_outliers(tmp_path):
     assert f"{len(d.hand_outliers)} hand and" in r.output and "(huber)" in r.output
     rows = [line.split(",") for line in (out / "segments.csv").read_text().splitlines()[1:]]
     t = np.array([float(row[0]) for row in rows])
-    object_observed = np.array([row[-1].strip() in ("1", "true", "True") for row in rows])
-    assert not object_observed[np.isin(np.round(t, 6), np.round(d.object_outliers, 6))].any()
+    object_observed = np.array([row[-1].strip() == "1" for row in rows])
+    at_outliers = np.isin(np.round(t, 6), np.round(d.object_outliers, 6))
+    assert at_outliers.sum() >= len(d.object_outliers) - 2 > 0
+    assert not object_observed[at_outliers].any() and object_observed.sum() > len(t) // 3
     grasp = json.loads((out / "grasp.json").read_text())
     assert grasp["solver"]["kernel"] == "huber"
     assert grasp["solver"]["outliers"]["object"] >= len(d.object_outliers)
@@ -221,5 +234,22 @@ def test_correct_on_the_command_line_reports_and_unmarks_the_outliers(tmp_path):
             "tukey",
         ],
     )
-    assert bogus.exit_code == 2 and "--kernel must be one of" in bogus.output
+    assert bogus.exit_code == 2 and "--kernel: kernel must be one of" in bogus.output
     assert not (tmp_path / "bogus").exists()
+
+
+def test_good_samples_inside_an_occlusion_are_kept():
+    """A hand moving on an arc, seen once or twice in the middle of a 1 s occlusion: the
+    straight line across the gap is far from those samples, and they are still good."""
+    t = np.arange(0.0, 3.0, 1 / RATE)
+    angle = 3.0 * t  # 3 rad/s on a 0.15 m arc: 45 cm/s, the chord 14 cm inside the arc
+    p = np.column_stack([0.15 * np.cos(angle), 0.15 * np.sin(angle), np.zeros_like(t)])
+    q = Rotation.from_rotvec(np.outer(angle, [0, 0, 1.0])).as_quat()
+    gap = (t > 1.0) & (t < 2.0)
+    for seen in ([45], [40, 50]):
+        keep = ~gap
+        keep[seen] = True
+        traj = Trajectory(t[keep], p[keep], q[keep])
+        assert not find_outliers(traj).any(), seen
+        # judged across the gap, as without max_span, they would look like outliers
+        assert find_outliers(traj, ScreenOptions(max_span=10.0)).any()

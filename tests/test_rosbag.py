@@ -263,6 +263,9 @@ def test_export_writes_the_generated_trajectory_for_replay(tmp_path, target):
     assert len(path.poses) == n
     poses = got["/demo2robot/tcp"]
     assert [s for s, _ in poses] == [round((100 + x) * 1e9) for x in t]
+    # the header stamps are the same times
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in poses]
+    assert stamps == [s for s, _ in poses]
     xs = [m.pose.position.x for _, m in poses]
     np.testing.assert_allclose(xs, t, atol=1e-12)
     commands = [(round(s * 1e-9 - 100, 6), m.data) for s, m in got["/demo2robot/gripper"]]
@@ -275,3 +278,87 @@ def test_export_writes_the_generated_trajectory_for_replay(tmp_path, target):
     ]
     again = runner.invoke(app, ["export", str(gen), "--to", str(tmp_path / target)])
     assert again.exit_code == 2 and "never overwritten" in again.stderr
+
+
+def test_bad_messages_exit_2_naming_the_topic(tmp_path, demo):
+    """An unset orientation, stamps a publisher never set, and bytes that are no message."""
+    zero = demo.object.select(np.arange(len(demo.object)) < 20)
+    msgtype = "geometry_msgs/msg/PoseStamped"
+    bag = Bag(tmp_path / "zero.bag", "ros1")
+    with bag.writer:
+        bag.stream("/hand_pose", "PoseStamped", demo.hand, "camera")
+        c = bag.writer.add_connection("/object_pose", msgtype, typestore=bag.store)
+        for i, t in enumerate(zero.timestamps):
+            q = np.zeros(4) if i == 5 else zero.quat_xyzw[i]  # an orientation never set
+            msg = bag.message("PoseStamped", t, "camera", zero.positions[i], q)
+            bag.writer.write(c, round(t * 1e9), bag.serialize(msg, msgtype))
+    r = runner.invoke(
+        app,
+        [
+            "import",
+            str(bag.writer.path),
+            "--hand",
+            "/hand_pose",
+            "--object",
+            "/object_pose",
+            "-o",
+            str(tmp_path / "o"),
+        ],
+    )
+    assert (
+        r.exit_code == 2
+        and "topic '/object_pose': zero quaternion in the message stamped" in r.stderr
+    )
+    bag = Bag(tmp_path / "unstamped_sqlite", "sqlite3")
+    with bag.writer:
+        bag.stream("/hand_pose", "PoseStamped", demo.hand, "camera")
+        c = bag.writer.add_connection("/object_pose", msgtype, typestore=bag.store)
+        for i in range(len(zero)):
+            msg = bag.message("PoseStamped", 0.0, "camera", zero.positions[i], zero.quat_xyzw[i])
+            bag.writer.write(c, 10**9 + i, bag.serialize(msg, msgtype))
+    r = runner.invoke(
+        app,
+        [
+            "import",
+            str(tmp_path / "unstamped_sqlite"),
+            "--hand",
+            "/hand_pose",
+            "--object",
+            "/object_pose",
+            "-o",
+            str(tmp_path / "o"),
+        ],
+    )
+    assert r.exit_code == 2 and "header stamps are all the same" in r.stderr
+    bag = Bag(tmp_path / "broken_sqlite", "sqlite3")
+    with bag.writer:
+        bag.stream("/hand_pose", "PoseStamped", demo.hand, "camera")
+        c = bag.writer.add_connection(
+            "/object_pose", "geometry_msgs/msg/PoseStamped", typestore=bag.store
+        )
+        bag.writer.write(c, 10**9, b"\x07\x07\x07 not a message")
+    r = runner.invoke(
+        app,
+        [
+            "import",
+            str(tmp_path / "broken_sqlite"),
+            "--hand",
+            "/hand_pose",
+            "--object",
+            "/object_pose",
+            "-o",
+            str(tmp_path / "o"),
+        ],
+    )
+    assert r.exit_code == 2 and "topic '/object_pose' cannot be read" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_ros_times_carry_the_nanoseconds_into_the_seconds():
+    from demo2robot.io.rosbag import _ros_time
+
+    types = get_typestore(Stores.ROS2_HUMBLE).types
+    t = _ros_time(types, round(0.9999999999 * 1e9))
+    assert (t.sec, t.nanosec) == (1, 0)
+    t = _ros_time(types, 12_345_678_901)
+    assert (t.sec, t.nanosec) == (12, 345_678_901)

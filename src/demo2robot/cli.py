@@ -16,7 +16,7 @@ from typing import Annotated, Any, TypeVar
 import numpy as np
 import typer
 
-from demo2robot.correct import KERNELS, CorrectOptions, RobustOptions
+from demo2robot.correct import CorrectOptions, RobustOptions
 from demo2robot.errors import InputError
 from demo2robot.pipeline import (
     CorrectedDemonstration,
@@ -121,8 +121,10 @@ def _options(
     for name, value in checks:
         if not np.isfinite(value) or value <= 0:
             raise InputError(f"{name} must be positive, got {value}")
-    if kernel not in KERNELS:
-        raise InputError(f"--kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    try:
+        robust = RobustOptions(kernel=kernel)
+    except ValueError as exc:
+        raise InputError(f"--kernel: {exc}") from None
     return PipelineOptions(
         segment=SegmentOptions(delta_p=delta_p),
         correct=CorrectOptions(
@@ -130,7 +132,7 @@ def _options(
             hand_sigma_rotation=float(np.deg2rad(hand_sigma[1])),
             object_sigma_position=object_sigma[0],
             object_sigma_rotation=float(np.deg2rad(object_sigma[1])),
-            robust=RobustOptions(kernel=kernel),
+            robust=robust,
         ),
     )
 
@@ -551,7 +553,7 @@ def export_cmd(
     """Write a generated robot trajectory as a ROS bag: /demo2robot/path (nav_msgs/Path),
     /demo2robot/tcp (geometry_msgs/PoseStamped, one per pose, to replay) and
     /demo2robot/gripper (std_msgs/String, open or closed, at every change)."""
-    import shutil
+    import os
     import tempfile
 
     from demo2robot.io.outputs import read_robot_trajectory
@@ -565,11 +567,17 @@ def export_cmd(
         raise InputError("exists already; a bag is never overwritten", to)
     tcp, _, closed = read_robot_trajectory(generated)
     parent = to.parent if str(to.parent) else Path(".")
-    with tempfile.TemporaryDirectory(prefix=f".{to.name}.", dir=parent) as tmp:
-        staged = Path(tmp) / to.name
-        times = tcp.timestamps - tcp.timestamps[0] + start
-        write_trajectory_bag(staged, times, tcp.poses, closed, frame, storage)
-        shutil.move(str(staged), str(to))
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix=f".{to.name}.", dir=parent) as tmp:
+            staged = Path(tmp) / to.name
+            times = tcp.timestamps - tcp.timestamps[0] + start
+            write_trajectory_bag(staged, times, tcp.poses, closed, frame, storage)
+            if to.exists():  # made by someone else meanwhile
+                raise InputError("exists already; a bag is never overwritten", to)
+            os.replace(staged, to)
+    except OSError as exc:
+        raise InputError(f"cannot write the bag: {exc.strerror or exc}", to) from None
     commands = int(np.count_nonzero(np.diff(closed.astype(int)))) + 1
     typer.echo(f"{len(tcp)} poses, {commands} gripper commands; wrote {to}")
 
@@ -655,7 +663,7 @@ def experiment_cmd(
             for name in figures:
                 shutil.copy2(work / name, tmp / name)
             (tmp / "results.json").write_text(json.dumps(_durations(results), indent=1) + "\n")
-            (tmp / "README.md").write_text(report_markdown(results, figures, note))
+            (tmp / "README.md").write_text(report_markdown(_durations(results), figures, note))
         shutil.rmtree(work)
     except OSError as exc:
         raise InputError(f"cannot write the report: {exc.strerror or exc}", out) from None

@@ -4,9 +4,10 @@ A tracker that loses its target for a frame reports a pose flipped half a turn, 
 centimetres away; the paper's least squares would follow it, and the segmentation would see a
 burst of speed. Each raw stream is screened on its own: every sample is predicted from its
 neighbours, by interpolating between each pair of one of the ``neighbours`` samples before it
-and one of those after it, and it is an outlier when the median distance to those predictions
-exceeds ``max_position`` or the median angle exceeds ``max_rotation``. The median takes a few
-outliers among the neighbours in its stride. Outliers keep their stamp, are marked not
+and one of those after it (pairs at most ``max_span`` apart: a line across an occlusion says
+nothing about the motion inside it), and it is an outlier when the median distance to those
+predictions exceeds ``max_position`` or the median angle exceeds ``max_rotation``. The median
+takes a few outliers among the neighbours in its stride. Outliers keep their stamp, are marked not
 observed, and get the pose interpolated between their observed neighbours, so that every later
 step treats them as a short occlusion.
 """
@@ -41,15 +42,21 @@ class ScreenOptions:
         Radians: the same for the median angle.
     neighbours : int
         Samples on each side a sample is predicted from (pairs: ``neighbours ** 2``).
+    max_span : float
+        Seconds: a pair further apart than this (across an occlusion) predicts nothing, as a
+        straight line across a gap says little about the motion inside it. A sample with no
+        pair this short is not judged.
     """
 
     max_position: float = 0.08
     max_rotation: float = float(np.deg2rad(40.0))
     neighbours: int = 3
+    max_span: float = 0.25
 
     def __post_init__(self) -> None:
-        if not (self.max_position > 0 and self.max_rotation > 0 and self.neighbours >= 1):
-            raise ValueError("max_position, max_rotation and neighbours must be positive")
+        positive = (self.max_position, self.max_rotation, self.neighbours, self.max_span)
+        if not all(v > 0 for v in positive):
+            raise ValueError("max_position, max_rotation, neighbours and max_span must be positive")
 
 
 def _scores(
@@ -68,6 +75,10 @@ def _scores(
             if not len(i):
                 continue
             lo, hi = i - a, i + b
+            short = t[hi] - t[lo] <= opt.max_span
+            i, lo, hi = i[short], lo[short], hi[short]
+            if not len(i):
+                continue
             s = ((t[i] - t[lo]) / (t[hi] - t[lo]))[:, None]
             dist[i, col] = np.linalg.norm(P[lo] + s * (P[hi] - P[lo]) - P[i], axis=1)
             # the rotation predicted by slerp, R_lo Exp(s Log(R_lo' R_hi)), against the sample's
@@ -112,24 +123,32 @@ def find_outliers(trajectory: Trajectory, options: ScreenOptions | None = None) 
     return out
 
 
+def drop_samples(trajectory: Trajectory, drop: BoolArray) -> Trajectory:
+    """The trajectory with the samples ``drop`` marked not observed and their poses
+    interpolated between the observed samples around them (held beyond the first and last)."""
+    keep = trajectory.observed & ~drop
+    if not drop.any() or not keep.any():
+        return trajectory
+    t = trajectory.timestamps
+    poses = interpolate(t[keep], trajectory.poses[keep], np.clip(t, t[keep][0], t[keep][-1]))
+    positions = np.where(drop[:, None], poses.translation, trajectory.positions)
+    quats = np.where(drop[:, None], poses.quat_xyzw, trajectory.quat_xyzw)
+    return Trajectory(t, positions, quats, keep, trajectory.name)
+
+
 def screen(
     trajectory: Trajectory, options: ScreenOptions | None = None
 ) -> tuple[Trajectory, BoolArray]:
     """A raw stream with its gross outliers (:func:`find_outliers`) marked not observed and
-    their poses interpolated between the observed samples around them; and the outlier mask.
+    their poses interpolated between the observed samples around them
+    (:func:`drop_samples`); and the outlier mask.
     """
     outliers = find_outliers(trajectory, options)
-    if not outliers.any():
-        return trajectory, outliers
-    keep = trajectory.observed & ~outliers
-    t = trajectory.timestamps
-    poses = interpolate(t[keep], trajectory.poses[keep], np.clip(t, t[keep][0], t[keep][-1]))
-    log.info(
-        "%s: %d gross outliers of %d samples marked not observed",
-        trajectory.name or "stream",
-        int(outliers.sum()),
-        len(trajectory),
-    )
-    positions = np.where(outliers[:, None], poses.translation, trajectory.positions)
-    quats = np.where(outliers[:, None], poses.quat_xyzw, trajectory.quat_xyzw)
-    return Trajectory(t, positions, quats, keep, trajectory.name), outliers
+    if outliers.any():
+        log.info(
+            "%s: %d gross outliers of %d samples marked not observed",
+            trajectory.name or "stream",
+            int(outliers.sum()),
+            len(trajectory),
+        )
+    return drop_samples(trajectory, outliers), outliers

@@ -7,6 +7,7 @@ returns corrected trajectories and the grasp estimates.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,7 @@ from demo2robot.correct.problem import (
 )
 from demo2robot.correct.robust import KERNELS, RobustOptions, solve_robust
 from demo2robot.correct.solver import SolverOptions, SolverSummary, State, evaluate_cost, solve
+from demo2robot.outliers import drop_samples
 from demo2robot.se3 import SE3, between
 from demo2robot.segment import Segmentation
 from demo2robot.smoothing import smooth_trajectory
@@ -232,6 +234,19 @@ def correct(
     dropped_hand, dropped_object = np.zeros(n, bool), np.zeros(n, bool)
     dropped_hand[problem.hand_prior.index[fit.hand_outliers]] = True
     dropped_object[problem.object_prior.index[fit.object_outliers]] = True
+    if dropped_hand.any() or dropped_object.any():
+        # a dropped observation also shaped the smoothness edges (the input's relative
+        # motion) and the start: rebuilt without it, solved again from where the fit ended
+        hand = drop_samples(hand, dropped_hand)
+        obj = drop_samples(obj, dropped_object)
+        rebuilt = build_problem(hand, obj, segmentation, opt)
+        warm = dataclasses.replace(
+            rebuilt, hand=fit.state.hand, obj=fit.state.obj, grasp=fit.state.grasp
+        )
+        fit = solve_robust(warm, opt.robust, opt.solver)
+        problem = rebuilt
+        dropped_hand[problem.hand_prior.index[fit.hand_outliers]] = True
+        dropped_object[problem.object_prior.index[fit.object_outliers]] = True
     return CorrectionResult(
         hand=hand.with_poses(fit.state.hand, hand.observed & ~dropped_hand),
         obj=obj.with_poses(fit.state.obj, obj.observed & ~dropped_object),

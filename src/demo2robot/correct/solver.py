@@ -102,7 +102,9 @@ class SolverSummary:
     seconds : float
         Wall time of the solve.
     costs : tuple of float
-        Cost after each accepted step, starting with the initial one.
+        Cost after each accepted step, starting with the initial one; with a robust kernel
+        (``reweight``) also the cost under the new weights wherever they changed, so that
+        the costs before and after such an entry are of different objectives.
     """
 
     iterations: int
@@ -489,6 +491,10 @@ def solve(
     edges = _prepare(problem)
     base_L = edges.u_L
     V = _Vertices.of(State(problem.hand, problem.obj, problem.grasp))
+    if reweight is not None:  # the weights of the start (the initial values need not fit)
+        w0 = reweight(problem.hand, problem.obj)
+        if w0 is not None:
+            edges = dataclasses.replace(edges, u_L=_contiguous(base_L * np.sqrt(w0)[:, None, None]))
     lin = _accumulate(edges, V, kernels.NORMAL)  # at V; the normal matrix only when fresh
     costs = [lin.cost]
     lam = opt.initial_lambda

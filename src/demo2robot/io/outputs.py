@@ -34,24 +34,25 @@ def atomic_directory(out: str | Path) -> Iterator[Path]:
     On an exception ``out`` is left exactly as it was and the temporary directory is removed.
     An existing ``out`` must be a directory; its previous contents are replaced as a whole.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError("output exists and is not a directory", out)
-    parent = out.parent if str(out.parent) else Path(".")
+    given = out
+    out = output_directory(out)
+    parent = out.parent
     try:
-        parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
     except OSError as exc:
-        raise InputError(f"cannot create output directory: {exc.strerror}", out) from None
+        raise InputError(f"cannot create output directory: {exc.strerror}", given) from None
     try:
         yield tmp
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+        try:
+            if out.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
+                os.replace(out, old / out.name)
+                os.replace(tmp, out)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, out)
+        except OSError as exc:
+            raise InputError(f"cannot put the output in place: {exc.strerror}", given) from None
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)

@@ -42,15 +42,22 @@ POSE_TYPES = (
     "nav_msgs/msg/Odometry",
 )
 TF_TOPICS = ("/tf", "/tf_static")
-TF_TYPE = "tf2_msgs/msg/TFMessage"
+#: the transform-tree messages: tf2's, and tf's of old ROS 1 bags
+TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 
 
 def _stamp(header: Any) -> float:
     return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
 
 
-def _pose_of(msg: Any, msgtype: str) -> tuple[float, str, np.ndarray]:
-    """(stamp, frame, [x y z qx qy qz qw]) of a pose message."""
+def _pose_of(msg: Any, msgtype: str, where: str, bag: Path) -> tuple[float, str, np.ndarray]:
+    """(stamp, frame, [x y z qx qy qz qw]) of a pose message.
+
+    Raises
+    ------
+    InputError
+        Naming ``where`` (the topic or tf edge) and the stamp: NaN/inf or a zero quaternion.
+    """
     if msgtype.endswith("TransformStamped"):
         t, q = msg.transform.translation, msg.transform.rotation
     else:
@@ -59,7 +66,19 @@ def _pose_of(msg: Any, msgtype: str) -> tuple[float, str, np.ndarray]:
         )
         t, q = pose.position, pose.orientation
     row = np.array([t.x, t.y, t.z, q.x, q.y, q.z, q.w], dtype=np.float64)
-    return _stamp(msg.header), str(msg.header.frame_id).lstrip("/"), row
+    stamp = _stamp(msg.header)
+    if not np.isfinite(row).all() or np.linalg.norm(row[3:]) < 1e-9:
+        what = "NaN or infinite value" if not np.isfinite(row).all() else "zero quaternion"
+        raise InputError(f"{where}: {what} in the message stamped {stamp:.9f}", bag)
+    return stamp, str(msg.header.frame_id).lstrip("/"), row
+
+
+def _increasing(stamps: np.ndarray) -> np.ndarray:
+    """Mask of the samples kept when sorted stamps must strictly increase: the first of each
+    run of equal stamps."""
+    if not len(stamps):
+        return np.zeros(0, dtype=bool)
+    return np.concatenate([[True], np.diff(stamps) > 0])
 
 
 @contextmanager
@@ -134,7 +153,7 @@ class _Tree:
         items = sorted(self.edges[(parent, child)], key=lambda x: x[0])
         t = np.array([s for s, _ in items])
         rows = np.array([r for _, r in items])
-        keep = np.concatenate([[True], np.diff(t) > 0])
+        keep = _increasing(t)
         return t[keep], SE3.from_array(rows[keep])
 
     def transform(self, a: str, b: str, at: np.ndarray, name: str) -> tuple[SE3, np.ndarray]:
@@ -159,36 +178,55 @@ class _Tree:
         return out, ok
 
 
-def _read(bag: Path) -> tuple[dict[str, tuple[str, list[Any]]], _Tree]:
-    """Every pose-type topic's (type, messages) and the tf tree of a bag."""
+def _read(
+    bag: Path, wanted: Sequence[str] | None = None
+) -> tuple[dict[str, tuple[str, list[Any]]], _Tree, dict[str, int]]:
+    """The messages of the pose topics in ``wanted`` (all with None) and the tf tree of a bag;
+    and the message count of every topic."""
     topics: dict[str, tuple[str, list[Any]]] = {}
     tree = _Tree()
     with _open(bag) as reader:
-        wanted = [c for c in reader.connections if c.msgtype in (*POSE_TYPES, TF_TYPE)]
-        for connection, _, raw in reader.messages(connections=wanted):
-            msg = reader.deserialize(raw, connection.msgtype)
-            if connection.msgtype == TF_TYPE:
-                static = connection.topic == "/tf_static"
-                for tf in msg.transforms:
-                    stamp, parent, row = _pose_of(tf, "geometry_msgs/msg/TransformStamped")
-                    tree.add(parent, str(tf.child_frame_id).lstrip("/"), stamp, row, static)
-            else:
-                topics.setdefault(connection.topic, (connection.msgtype, []))[1].append(msg)
+        counts = {c.topic: 0 for c in reader.connections}
         for c in reader.connections:
-            if c.msgtype in POSE_TYPES:
-                topics.setdefault(c.topic, (c.msgtype, []))
-        others = {c.topic: c.msgtype for c in reader.connections if c.msgtype not in POSE_TYPES}
-    for topic, msgtype in others.items():
-        if topic not in TF_TOPICS:
-            topics.setdefault(topic, (msgtype, []))
-    return topics, tree
+            counts[c.topic] += int(c.msgcount)
+            topics.setdefault(c.topic, (c.msgtype, []))
+        read = [
+            c
+            for c in reader.connections
+            if c.msgtype in TF_TYPES
+            or (c.msgtype in POSE_TYPES and (wanted is None or c.topic in wanted))
+        ]
+        where = ""
+        try:
+            for connection, _, raw in reader.messages(connections=read):
+                where = f"topic {connection.topic!r}"
+                msg = reader.deserialize(raw, connection.msgtype)
+                if connection.msgtype not in TF_TYPES:
+                    topics[connection.topic][1].append(msg)
+                    continue
+                for tf in msg.transforms:
+                    child = str(tf.child_frame_id).lstrip("/")
+                    stamp, parent, row = _pose_of(
+                        tf, "geometry_msgs/msg/TransformStamped", f"{connection.topic} {child}", bag
+                    )
+                    if not parent or not child:
+                        log.warning(
+                            "%s: a transform without a frame name skipped", connection.topic
+                        )
+                        continue
+                    tree.add(parent, child, stamp, row, connection.topic == "/tf_static")
+        except InputError:
+            raise
+        except Exception as exc:  # rosbags' errors of a broken message, by format
+            raise InputError(f"{where or 'a message'} cannot be read: {exc}", bag) from None
+    return topics, tree, counts
 
 
 def list_bag(bag: str | Path) -> BagContents:
     """The pose topics and transform-tree edges a bag offers."""
-    topics, tree = _read(Path(bag))
+    topics, tree, counts = _read(Path(bag), wanted=())
     return BagContents(
-        sorted((t, ty, len(m)) for t, (ty, m) in topics.items() if ty in POSE_TYPES),
+        sorted((t, ty, counts[t]) for t, (ty, _) in topics.items() if ty in POSE_TYPES),
         sorted((p, c, len(v), (p, c) in tree.static) for (p, c), v in tree.edges.items()),
     )
 
@@ -209,6 +247,8 @@ def _source(spec: str, topics: dict[str, tuple[str, list[Any]]], tree: _Tree, ba
         if len(parts) != 3 or not parts[1] or not parts[2]:
             raise InputError(f"a tf source is written tf:PARENT:CHILD, got {spec!r}", bag)
         parent, child = parts[1].lstrip("/"), parts[2].lstrip("/")
+        if parent == child:
+            raise InputError(f"{spec}: a frame relative to itself does not move", bag)
         chain = tree.path(parent, child)
         if chain is None:
             raise InputError(f"frame {child!r} is not connected to {parent!r} in the tf tree", bag)
@@ -227,14 +267,20 @@ def _source(spec: str, topics: dict[str, tuple[str, list[Any]]], tree: _Tree, ba
         raise InputError(f"topic {spec!r} has type {msgtype}, not a pose type", bag)
     if not messages:
         raise InputError(f"topic {spec!r} has no messages", bag)
-    read = [_pose_of(m, msgtype) for m in messages]
+    read = [_pose_of(m, msgtype, f"topic {spec!r}", bag) for m in messages]
     frames = {f for _, f, _ in read}
     if len(frames) != 1:
         raise InputError(f"topic {spec!r} changes frame ({', '.join(sorted(frames))})", bag)
     order = np.argsort([s for s, _, _ in read], kind="stable")
     stamps = np.array([read[i][0] for i in order])
     rows = np.array([read[i][2] for i in order])
-    keep = np.concatenate([[True], np.diff(stamps) > 0])
+    keep = _increasing(stamps)
+    if keep.sum() < 2 <= len(stamps):
+        raise InputError(
+            f"topic {spec!r}: its {len(stamps)} header stamps are all the same "
+            f"({stamps[0]:.9f}); the publisher does not stamp its messages",
+            bag,
+        )
     if not keep.all():
         log.warning(
             "%s: %d messages with a repeated header stamp dropped", spec, int((~keep).sum())
@@ -269,7 +315,7 @@ def import_bag(
         another type or without messages, a frame not connected to the tree.
     """
     path = Path(bag)
-    topics, tree = _read(path)
+    topics, tree, _ = _read(path, wanted=[s for s in (hand, obj) if not s.startswith("tf:")])
     sources = [_source(s, topics, tree, path) for s in (hand, obj)]
     if frame is None:
         own = {s.frame for s in sources}
@@ -287,6 +333,13 @@ def import_bag(
         if s.frame != frame:
             T, ok = tree.transform(frame, s.frame, stamps, str(path))
             poses, stamps = (T @ poses)[np.flatnonzero(ok)], stamps[ok]
+            if not ok.all():
+                log.warning(
+                    "%s: %d of %d poses outside the times the tf tree covers, dropped",
+                    s.name,
+                    int((~ok).sum()),
+                    len(ok),
+                )
         if len(stamps) < 2:
             raise InputError(f"{s.name}: fewer than two poses in frame {frame!r}", path)
         out.append(Trajectory.from_poses(stamps, poses, name=name))
@@ -300,9 +353,9 @@ def import_bag(
     return out[0], out[1], frame
 
 
-def _ros_time(types: Any, seconds: float) -> Any:
-    sec = int(np.floor(seconds))
-    return types["builtin_interfaces/msg/Time"](sec=sec, nanosec=round((seconds - sec) * 1e9))
+def _ros_time(types: Any, nanoseconds: int) -> Any:
+    sec, nanosec = divmod(int(nanoseconds), 10**9)
+    return types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
 
 
 def write_trajectory_bag(
@@ -327,8 +380,10 @@ def write_trajectory_bag(
         "gripper": "std_msgs/msg/String",
     }
 
-    def header(t: float) -> Any:
-        fields = {"stamp": _ros_time(T, t), "frame_id": frame}
+    ns = [round(float(t) * 1e9) for t in timestamps]  # one clock for stamps and recording
+
+    def header(k: int) -> Any:
+        fields: dict[str, Any] = {"stamp": _ros_time(T, ns[k]), "frame_id": frame}
         if ros1:
             fields["seq"] = 0
         return T["std_msgs/msg/Header"](**fields)
@@ -336,7 +391,7 @@ def write_trajectory_bag(
     def pose(i: int) -> Any:
         p, q = tcp.translation[i], tcp.quat_xyzw[i]
         return T["geometry_msgs/msg/PoseStamped"](
-            header=header(float(timestamps[i])),
+            header=header(i),
             pose=T["geometry_msgs/msg/Pose"](
                 position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
                 orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
@@ -360,8 +415,7 @@ def write_trajectory_bag(
         c_path = writer.add_connection("/demo2robot/path", names["path"], typestore=store)
         c_pose = writer.add_connection("/demo2robot/tcp", names["pose"], typestore=store)
         c_grip = writer.add_connection("/demo2robot/gripper", names["gripper"], typestore=store)
-        ns = [round(float(t) * 1e9) for t in timestamps]
-        path_msg = T[names["path"]](header=header(float(timestamps[0])), poses=poses)
+        path_msg = T[names["path"]](header=header(0), poses=poses)
         writer.write(c_path, ns[0], serialize(path_msg, names["path"]))
         for i, msg in enumerate(poses):
             writer.write(c_pose, ns[i], serialize(msg, names["pose"]))
