@@ -280,6 +280,12 @@ def test_export_writes_the_generated_trajectory_for_replay(tmp_path, target):
     assert again.exit_code == 2 and "never overwritten" in again.stderr
 
 
+def import_topics(bag, out):
+    """``demo2robot import`` of the hand and object topics of a test bag."""
+    args = ["import", str(bag), "--hand", "/hand_pose", "--object", "/object_pose", "-o", str(out)]
+    return runner.invoke(app, args)
+
+
 def test_bad_messages_exit_2_naming_the_topic(tmp_path, demo):
     """An unset orientation, stamps a publisher never set, and bytes that are no message."""
     zero = demo.object.select(np.arange(len(demo.object)) < 20)
@@ -292,19 +298,7 @@ def test_bad_messages_exit_2_naming_the_topic(tmp_path, demo):
             q = np.zeros(4) if i == 5 else zero.quat_xyzw[i]  # an orientation never set
             msg = bag.message("PoseStamped", t, "camera", zero.positions[i], q)
             bag.writer.write(c, round(t * 1e9), bag.serialize(msg, msgtype))
-    r = runner.invoke(
-        app,
-        [
-            "import",
-            str(bag.writer.path),
-            "--hand",
-            "/hand_pose",
-            "--object",
-            "/object_pose",
-            "-o",
-            str(tmp_path / "o"),
-        ],
-    )
+    r = import_topics(str(bag.writer.path), tmp_path / "o")
     assert (
         r.exit_code == 2
         and "topic '/object_pose': zero quaternion in the message stamped" in r.stderr
@@ -316,19 +310,7 @@ def test_bad_messages_exit_2_naming_the_topic(tmp_path, demo):
         for i in range(len(zero)):
             msg = bag.message("PoseStamped", 0.0, "camera", zero.positions[i], zero.quat_xyzw[i])
             bag.writer.write(c, 10**9 + i, bag.serialize(msg, msgtype))
-    r = runner.invoke(
-        app,
-        [
-            "import",
-            str(tmp_path / "unstamped_sqlite"),
-            "--hand",
-            "/hand_pose",
-            "--object",
-            "/object_pose",
-            "-o",
-            str(tmp_path / "o"),
-        ],
-    )
+    r = import_topics(str(tmp_path / "unstamped_sqlite"), tmp_path / "o")
     assert r.exit_code == 2 and "header stamps are all the same" in r.stderr
     bag = Bag(tmp_path / "broken_sqlite", "sqlite3")
     with bag.writer:
@@ -337,19 +319,7 @@ def test_bad_messages_exit_2_naming_the_topic(tmp_path, demo):
             "/object_pose", "geometry_msgs/msg/PoseStamped", typestore=bag.store
         )
         bag.writer.write(c, 10**9, b"\x07\x07\x07 not a message")
-    r = runner.invoke(
-        app,
-        [
-            "import",
-            str(tmp_path / "broken_sqlite"),
-            "--hand",
-            "/hand_pose",
-            "--object",
-            "/object_pose",
-            "-o",
-            str(tmp_path / "o"),
-        ],
-    )
+    r = import_topics(str(tmp_path / "broken_sqlite"), tmp_path / "o")
     assert r.exit_code == 2 and "topic '/object_pose' cannot be read" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()
 
