@@ -3,13 +3,14 @@
 A tracker that loses its target for a frame reports a pose flipped half a turn, or one tens of
 centimetres away; the paper's least squares would follow it, and the segmentation would see a
 burst of speed. Each raw stream is screened on its own: every sample is predicted from its
-neighbours, by interpolating between each pair of one of the ``neighbours`` samples before it
-and one of those after it (pairs at most ``max_span`` apart: a line across an occlusion says
-nothing about the motion inside it), and it is an outlier when the median distance to those
-predictions exceeds ``max_position`` or the median angle exceeds ``max_rotation``. The median
-takes a few outliers among the neighbours in its stride. Outliers keep their stamp, are marked not
-observed, and get the pose interpolated between their observed neighbours, so that every later
-step treats them as a short occlusion.
+neighbours: interpolated between each pair of one of the ``neighbours`` samples before it and
+one of those after it, and extrapolated from two on the same side (for a sample at the edge of
+an occlusion), each pair spanning at most ``max_span`` with the sample (a line across an
+occlusion says nothing about the motion inside it). It is an outlier when the median distance
+to those predictions exceeds ``max_position`` or the median angle exceeds ``max_rotation``. The
+median takes a few outliers among the neighbours in its stride. Outliers keep their stamp, are
+marked not observed, and get the pose interpolated between their observed neighbours, so that
+every later step treats them as a short occlusion.
 """
 
 from __future__ import annotations
@@ -41,11 +42,11 @@ class ScreenOptions:
     max_rotation : float
         Radians: the same for the median angle.
     neighbours : int
-        Samples on each side a sample is predicted from (pairs: ``neighbours ** 2``).
+        Samples on each side a sample is predicted from.
     max_span : float
-        Seconds: a pair further apart than this (across an occlusion) predicts nothing, as a
-        straight line across a gap says little about the motion inside it. A sample with no
-        pair this short is not judged.
+        Seconds: a pair that spans more than this with the sample (across an occlusion)
+        predicts nothing, as a straight line across a gap says little about the motion inside
+        it. A sample with no pair this short is not judged.
     """
 
     max_position: float = 0.08
@@ -59,34 +60,57 @@ class ScreenOptions:
             raise ValueError("max_position, max_rotation, neighbours and max_span must be positive")
 
 
+def _pairs(k: int, one_sided: bool) -> list[tuple[int, int]]:
+    """Offsets (lo, hi) of the neighbour pairs a sample is predicted from: one before and one
+    after it (interpolation), or with ``one_sided`` two on the same side (extrapolation, for
+    a sample at the edge of an occlusion)."""
+    if not one_sided:
+        return [(-a, b) for a in range(1, k + 1) for b in range(1, k + 1)]
+    before = [(-a, -b) for a in range(2, k + 1) for b in range(1, a)]
+    after = [(a, b) for a in range(1, k) for b in range(a + 1, k + 1)]
+    return before + after
+
+
 def _scores(
-    t: NDArray[np.float64], P: NDArray[np.float64], R: NDArray[np.float64], opt: ScreenOptions
+    t: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    opt: ScreenOptions,
+    one_sided: bool,
 ) -> NDArray[np.float64]:
     """How far each sample is off its neighbours' predictions, in units of the thresholds:
-    ``max(median distance / max_position, median angle / max_rotation)``; 0 for a sample
-    without a neighbour on both sides."""
-    k, m = opt.neighbours, len(t)
-    dist = np.full((m, k * k), np.nan)
-    angle = np.full((m, k * k), np.nan)
-    for a in range(1, k + 1):
-        for b in range(1, k + 1):
-            col = (a - 1) * k + (b - 1)
-            i = np.arange(a, m - b)  # samples with a neighbour a before and b after
-            if not len(i):
-                continue
-            lo, hi = i - a, i + b
-            short = t[hi] - t[lo] <= opt.max_span
-            i, lo, hi = i[short], lo[short], hi[short]
-            if not len(i):
-                continue
-            s = ((t[i] - t[lo]) / (t[hi] - t[lo]))[:, None]
-            dist[i, col] = np.linalg.norm(P[lo] + s * (P[hi] - P[lo]) - P[i], axis=1)
-            # the rotation predicted by slerp, R_lo Exp(s Log(R_lo' R_hi)), against the sample's
-            step = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[lo], R[hi])).as_rotvec()
-            predicted = R[lo] @ Rotation.from_rotvec(s * step).as_matrix()
-            off = np.einsum("kji,kjl->kil", predicted, R[i])
-            angle[i, col] = Rotation.from_matrix(off).magnitude()
+    ``max(median distance / max_position, median angle / max_rotation)`` over the pairs
+    (:func:`_pairs`) that span at most ``max_span`` with the sample; 0 for a sample without
+    such a pair."""
+    m = len(t)
+    pairs = _pairs(opt.neighbours, one_sided)
+    dist = np.full((m, len(pairs)), np.nan)
+    angle = np.full((m, len(pairs)), np.nan)
+    for col, (da, db) in enumerate(pairs):
+        i = np.arange(max(0, -min(da, db)), m - max(0, max(da, db)))
+        if not len(i):
+            continue
+        lo, hi = i + da, i + db
+        first = np.minimum(t[lo], t[i])
+        last = np.maximum(t[hi], t[i])
+        short = last - first <= opt.max_span
+        i, lo, hi = i[short], lo[short], hi[short]
+        if not len(i):
+            continue
+        # the line and the geodesic through the pair, evaluated at the sample's time
+        s = ((t[i] - t[lo]) / (t[hi] - t[lo]))[:, None]
+        dist[i, col] = np.linalg.norm(P[lo] + s * (P[hi] - P[lo]) - P[i], axis=1)
+        step = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[lo], R[hi])).as_rotvec()
+        predicted = R[lo] @ Rotation.from_rotvec(s * step).as_matrix()
+        off = np.einsum("kji,kjl->kil", predicted, R[i])
+        angle[i, col] = Rotation.from_matrix(off).magnitude()
     judged = ~np.isnan(dist).all(axis=1)
+    if not one_sided:  # interpolation needs two neighbours on each side, not one alone
+        used = ~np.isnan(dist)
+        for side in (0, 1):
+            offset = np.array([pair[side] for pair in pairs])
+            seen = [used[:, offset == o].any(axis=1) for o in np.unique(offset)]
+            judged &= np.sum(seen, axis=0) >= 2
     score = np.zeros(m)
     score[judged] = np.maximum(
         np.nanmedian(dist[judged], axis=1) / opt.max_position,
@@ -100,26 +124,28 @@ def find_outliers(trajectory: Trajectory, options: ScreenOptions | None = None) 
 
     Found in passes: each flags the samples above the thresholds that are the worst among
     their ``neighbours`` on either side, and the next pass judges the rest without them, so
-    that two outliers side by side do not make their good neighbours look bad. A sample
-    without an observed sample on one side is never called an outlier (there is nothing to
-    compare it with).
+    that two outliers side by side do not make their good neighbours look bad; the passes by
+    interpolation come first, then those by extrapolation (samples at an occlusion's edge).
     """
     opt = options or ScreenOptions()
     out = np.zeros(len(trajectory), dtype=bool)
     keep = np.flatnonzero(trajectory.observed)
     rotations = trajectory.poses.rotation
-    while len(keep) >= 3:
-        score = _scores(
-            trajectory.timestamps[keep], trajectory.positions[keep], rotations[keep], opt
-        )
-        k = opt.neighbours
-        padded = np.pad(score, k)
-        window = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1)
-        worst = (score > 1.0) & (score >= window.max(axis=1))
-        if not worst.any():
-            break
-        out[keep[worst]] = True
-        keep = keep[~worst]
+    k = opt.neighbours
+    # interpolation first; extrapolation then judges the samples at the edge of an occlusion,
+    # so that a good edge sample is not judged from an outlier beside it
+    for one_sided in (False, True):
+        while len(keep) >= 3:
+            t, P, R = trajectory.timestamps[keep], trajectory.positions[keep], rotations[keep]
+            score = _scores(t, P, R, opt, one_sided)
+            if one_sided:  # only for the samples interpolation cannot judge
+                score[_scores(t, P, R, opt, False) > 0] = 0.0
+            window = np.lib.stride_tricks.sliding_window_view(np.pad(score, k), 2 * k + 1)
+            worst = (score > 1.0) & (score >= window.max(axis=1))
+            if not worst.any():
+                break
+            out[keep[worst]] = True
+            keep = keep[~worst]
     return out
 
 
