@@ -19,6 +19,7 @@ Run
 
     python benchmarks/bench_outliers.py
     python benchmarks/bench_outliers.py --tasks door drawer --seeds 10
+    python benchmarks/bench_outliers.py --check    # exit 1 if a target fails
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
     print(
         f"machine: {platform.platform()} | Python {platform.python_version()} | "
@@ -85,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"\n{cases} cases")
     print(f"[{'PASS' if default_ok else 'FAIL'}] default (huber) within {TARGET}x of the clean run")
     print(f"[{'PASS' if none_worse else 'FAIL'}] --kernel none beyond {TARGET}x in every case")
-    return 0
+    return 1 if args.check and not (default_ok and none_worse) else 0
 
 
 if __name__ == "__main__":

@@ -192,3 +192,49 @@ def test_random_trajectories_through_the_pipeline(
     assert len(result.hand) == len(demo.hand) == len(result.obj)
     assert np.isfinite(result.hand.as_array()).all() and np.isfinite(result.obj.as_array()).all()
     assert math.isfinite(result.summary.final_cost)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(content=st.binary(max_size=600), ros1=st.booleans(), keep=st.integers(0, 4000))
+def test_random_and_truncated_bags(content, ros1, keep):
+    """Random bytes as a ROS 1 bag, or a real bag cut short and overwritten at its end."""
+    from demo2robot.io.rosbag import list_bag
+
+    folder = Path(tempfile.mkdtemp())
+    if ros1:
+        bag = folder / "random.bag"
+        bag.write_bytes(b"#ROSBAG V2.0\n" + content)
+    else:
+        bag = folder / "cut.bag"
+        bag.write_bytes(_SAMPLE_BAG[:keep] + content)
+    try:
+        list_bag(bag)
+    except InputError as exc:
+        assert bag.name in str(exc) and "\n" not in str(exc)
+
+
+def _sample_bag() -> bytes:
+    """A small real ROS 1 bag: one PoseStamped topic."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    T = store.types
+    path = Path(tempfile.mkdtemp()) / "sample.bag"
+    with Writer(path) as writer:
+        c = writer.add_connection("/pose", "geometry_msgs/msg/PoseStamped", typestore=store)
+        for i in range(20):
+            stamp = T["builtin_interfaces/msg/Time"](sec=1, nanosec=i * 1000)
+            header = T["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id="camera")
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=0.1 * i, y=0.0, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            )
+            msg = T["geometry_msgs/msg/PoseStamped"](header=header, pose=pose)
+            writer.write(
+                c, 10**9 + i * 1000, store.serialize_ros1(msg, "geometry_msgs/msg/PoseStamped")
+            )
+    return path.read_bytes()
+
+
+_SAMPLE_BAG = _sample_bag()
