@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import os
 import shutil
@@ -17,7 +15,7 @@ import numpy as np
 
 from demo2robot.errors import InputError
 from demo2robot.io.tum import (
-    read_segments_csv,
+    read_segments_table,
     read_text,
     read_trajectory,
     write_segments_csv,
@@ -266,22 +264,9 @@ def read_robot_trajectory(folder: str | Path) -> tuple[Trajectory, list[str], np
     if not folder.is_dir():
         raise InputError("not a folder (expected the output of demo2robot generate)", folder)
     tcp = read_trajectory(folder / "tcp.tum")
-    stamps, labels = read_segments_csv(folder / "segments.csv")
-    rows = list(csv.reader(io.StringIO(read_text(folder / "segments.csv"))))
-    header = [h.strip() for h in rows[0]]
-    if "gripper" not in header:
-        raise InputError("expected a gripper column", folder / "segments.csv", 1)
-    k = header.index("gripper")
-    closed = []
-    for lineno, row in enumerate(rows[1:], start=2):
-        if not row or not "".join(row).strip():
-            continue
-        value = row[k].strip()
-        if value not in ("open", "closed"):
-            raise InputError(
-                f"gripper must be open or closed, got {value!r}", folder / "segments.csv", lineno
-            )
-        closed.append(value == "closed")
+    gripper = {"gripper": ("open", "closed")}
+    stamps, labels, values = read_segments_table(folder / "segments.csv", gripper)
+    closed = [v == "closed" for v in values["gripper"]]
     if len(stamps) != len(tcp) or not np.allclose(stamps, tcp.timestamps, rtol=0, atol=1e-6):
         raise InputError("segments.csv is not on the timeline of tcp.tum", folder)
     return tcp, labels, np.asarray(closed, dtype=bool)

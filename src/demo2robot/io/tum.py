@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -187,15 +187,36 @@ def read_segments_csv(path: str | Path) -> tuple[np.ndarray, list[str]]:
         Naming the file and line: unreadable, no ``timestamp`` and ``segment`` columns, a stamp
         that is not a number or not increasing, an unknown label, or no rows.
     """
+    stamps, labels, _ = read_segments_table(path)
+    return stamps, labels
+
+
+def read_segments_table(
+    path: str | Path, columns: Mapping[str, Sequence[str]] | None = None
+) -> tuple[np.ndarray, list[str], dict[str, list[str]]]:
+    """:func:`read_segments_csv` that also reads the ``columns`` given, each value one of
+    the words allowed for its column; their values by column.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_segments_csv`, and naming the file and line for a missing column or
+        a value not allowed.
+    """
     path = Path(path)
+    wanted = columns or {}
     text = read_text(path)
     reader = csv.reader(io.StringIO(text))
     header = [h.strip() for h in next(reader, [])]
     if "timestamp" not in header or "segment" not in header:
         raise InputError("expected a header with timestamp and segment columns", path, 1)
+    for name in wanted:
+        if name not in header:
+            raise InputError(f"expected a {name} column", path, 1)
     it, iseg = header.index("timestamp"), header.index("segment")
     stamps: list[float] = []
     labels: list[str] = []
+    values: dict[str, list[str]] = {name: [] for name in wanted}
     for lineno, row in enumerate(reader, start=2):
         if not row or not "".join(row).strip():
             continue
@@ -211,11 +232,17 @@ def read_segments_csv(path: str | Path) -> tuple[np.ndarray, list[str]]:
         if label not in LABELS:
             expected = ", ".join(LABELS)
             raise InputError(f"unknown segment {label!r} (expected {expected})", path, lineno)
+        for name, allowed in wanted.items():
+            value = row[header.index(name)].strip()
+            if value not in allowed:
+                words = " or ".join(allowed)
+                raise InputError(f"{name} must be {words}, got {value!r}", path, lineno)
+            values[name].append(value)
         stamps.append(t)
         labels.append(label)
     if not stamps:
         raise InputError("no rows", path)
-    return np.asarray(stamps), labels
+    return np.asarray(stamps), labels, values
 
 
 def read_corrected(folder: str | Path) -> tuple[Trajectory, Trajectory, list[str]]:
