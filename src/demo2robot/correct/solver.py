@@ -490,11 +490,19 @@ def solve(
     t0 = time.perf_counter()
     edges = _prepare(problem)
     base_L = edges.u_L
+
+    def reweighted(X: _Vertices) -> _Edges | None:
+        """The edges with the unary weights ``reweight`` gives at ``X``; None if unchanged."""
+        if reweight is None:
+            return None
+        now = X.state()
+        w = reweight(now.hand, now.obj)
+        if w is None:
+            return None
+        return dataclasses.replace(edges, u_L=_contiguous(base_L * np.sqrt(w)[:, None, None]))
+
     V = _Vertices.of(State(problem.hand, problem.obj, problem.grasp))
-    if reweight is not None:  # the weights of the start (the initial values need not fit)
-        w0 = reweight(problem.hand, problem.obj)
-        if w0 is not None:
-            edges = dataclasses.replace(edges, u_L=_contiguous(base_L * np.sqrt(w0)[:, None, None]))
+    edges = reweighted(V) or edges  # the weights of the start (its values need not fit)
     lin = _accumulate(edges, V, kernels.NORMAL)  # at V; the normal matrix only when fresh
     costs = [lin.cost]
     lam = opt.initial_lambda
@@ -543,12 +551,9 @@ def solve(
             if refreshed:
                 lam = max(lam / opt.lambda_factor, 1e-12)
             V, lin = Vc, trial
-            now = V.state() if reweight is not None else None
-            w = None if now is None or reweight is None else reweight(now.hand, now.obj)
-            if w is not None:  # the cost is another function now: linearise it here
-                edges = dataclasses.replace(
-                    edges, u_L=_contiguous(base_L * np.sqrt(w)[:, None, None])
-                )
+            changed = reweighted(V)
+            if changed is not None:  # the cost is another function now: linearise it here
+                edges = changed
                 lin = _accumulate(edges, V, kernels.NORMAL)
                 costs.append(lin.cost)
                 fresh = True
