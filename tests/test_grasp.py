@@ -22,6 +22,7 @@ from demo2robot.grasp import (
     presets,
 )
 from demo2robot.grasp.gripper import parse_gripper
+from demo2robot.grasp.quality import sample_cap
 from demo2robot.se3 import SE3
 
 PR2 = load_gripper("pr2")
@@ -162,8 +163,10 @@ def test_in_gripper_does_not_depend_on_the_triangulation(box):
     assert np.abs(a.d_g[both] - b.d_g[both]).max() < 0.005
 
 
-def _reference_in_gripper(points, position, quat, gripper, tol):
-    """The in-gripper test and the clearance written plainly in numpy (one pose)."""
+def _reference_terms(points, position, quat, gripper, tol, outer_margin, inner_margin):
+    """The in-gripper test and the clearances written plainly in numpy (one pose): the
+    gripper's boxes grown by the margins along their axes, the inner faces of the fingers by
+    ``inner_margin``, everything else by ``outer_margin``."""
     R = Rotation.from_quat(quat).as_matrix()
     q = (points - position) @ R
     inside = (np.abs(q[:, 1]) < gripper.max_opening / 2) & (
@@ -171,12 +174,24 @@ def _reference_in_gripper(points, position, quat, gripper, tol):
     )
     inside &= np.abs(q[:, 0]) <= tol
     centres, halves = gripper.boxes()
-    sd = []
-    for c, h in zip(centres, halves, strict=True):
-        e = np.abs(q - c) - h
-        outside = np.linalg.norm(np.maximum(e, 0), axis=1)
-        sd.append(np.where(e.max(axis=1) < 0, e.max(axis=1), outside))
-    return inside, np.min(sd)
+    outer, inner, room = [np.inf], [np.inf], [np.inf]
+    for b, (c, h) in enumerate(zip(centres, halves, strict=True)):
+        e = np.abs(q - c) - h  # beyond each face pair, per axis
+        towards_middle = (q[:, 1] - c[1]) * c[1] < 0
+        finger_inner = towards_middle if b < 2 else np.zeros(len(q), dtype=bool)
+        m_y = np.where(finger_inner, inner_margin, outer_margin)
+        slack = np.maximum(np.maximum(e[:, 0], e[:, 2]) - outer_margin, e[:, 1] - m_y)
+        outer.extend(slack[~finger_inner])
+        inner.extend(slack[finger_inner])
+        front = finger_inner & (e[:, 0] < outer_margin) & (e[:, 2] < outer_margin)
+        room.extend(e[front, 1])
+    o = gripper.max_opening / 2 + gripper.finger_thickness
+    footprint = (np.abs(q[:, 0]) <= gripper.finger_width / 2) & (
+        np.abs(q[:, 2]) <= gripper.finger_length / 2
+    )
+    footprint &= np.abs(q[:, 1]) < o
+    part = (q[footprint, 1].min(), q[footprint, 1].max()) if footprint.any() else None
+    return inside, min(outer), min(inner), min(room), part
 
 
 @settings(max_examples=30, deadline=None)
@@ -187,20 +202,47 @@ def _reference_in_gripper(points, position, quat, gripper, tol):
 def test_kernel_matches_a_plain_numpy_reference(box, offset, quat):
     position = np.array([-0.1, 0.0, 0.0]) + offset
     quat = np.asarray(quat) / np.linalg.norm(quat)
-    ev = evaluate(
-        position[None], quat[None], box, PR2, demonstrations([-0.1, 0, 0]), GraspOptions()
+    options = GraspOptions()
+    ev = evaluate(position[None], quat[None], box, PR2, demonstrations([-0.1, 0, 0]), options)
+    inside, outer, inner, room, part = _reference_terms(
+        box.points, position, quat, PR2, PR2.finger_thickness, 0.01, options.inner_clearance
     )
-    inside, clearance = _reference_in_gripper(box.points, position, quat, PR2, PR2.finger_thickness)
     assert ev.in_gripper[0] == inside.any()
     if inside.any():
         R = Rotation.from_quat(quat).as_matrix()
         proj = ((box.points[inside] - position) @ R)[:, 1:].mean(axis=0)
         assert ev.d_g[0] == pytest.approx(np.linalg.norm(proj), abs=1e-12)
+    if part is None:
+        assert not np.isfinite(ev.part_y[0]).any()
+    else:
+        assert ev.part_y[0] == pytest.approx(part, abs=1e-12)
     R = Rotation.from_quat(quat).as_matrix()
+    cap = sample_cap(PR2, options, box)  # samples farther off the gripper do not count
     if box.inside(PR2.boxes()[0] @ R.T + position).any():  # a box wholly inside the solid
-        assert ev.clearance[0] < 0
-    elif clearance < PR2.reach:  # beyond the reach the kernel caps it
-        assert ev.clearance[0] == pytest.approx(clearance, abs=1e-12)
+        assert ev.outer[0] < 0
+    else:
+        assert ev.outer[0] == pytest.approx(min(outer, cap - 0.01), abs=1e-12)
+    assert ev.inner[0] == pytest.approx(min(inner, cap - 0.01), abs=1e-12)
+    assert ev.room[0] == pytest.approx(min(room, cap), abs=1e-12)
+
+
+def test_inner_faces_keep_the_small_margin_and_the_rest_the_large_one(box):
+    """A box 8 cm across in the 9 cm gripper, centred: 5 mm to each inner face, more than the
+    3 mm inner margin and less than the 1 cm outer one; the same box 4 mm off the centre is
+    1 mm from a finger; fingertips 5 mm before a face keep too little of the outer margin."""
+    wide = object_from_mesh(trimesh.creation.box((0.20, 0.08, 0.25)))
+    demo = demonstrations([-0.2, 0.0, 0.0])
+    q = APPROACH_X.as_quat()
+    at = np.array([[-0.09, 0.0, 0.0], [-0.09, 0.004, 0.0]])
+    ev = evaluate(at, np.tile(q, (2, 1)), wide, PR2, demo, GraspOptions())
+    assert ev.room[0] == pytest.approx(0.005, abs=wide.spacing)
+    assert ev.room[1] == pytest.approx(0.001, abs=wide.spacing)
+    assert ev.inner[0] >= 0 > ev.inner[1] and (ev.outer >= 0).all()
+    # the fingertips 5 mm before the face of a 20 cm cube: the tips' 1 cm margin is broken
+    cube = object_from_mesh(trimesh.creation.box((0.2, 0.2, 0.2)))
+    tip = np.array([[-0.10 - 0.005 - PR2.finger_length / 2, 0.0, 0.0]])
+    ev = evaluate(tip, q[None], cube, PR2, demo, GraspOptions())
+    assert ev.outer[0] == pytest.approx(-0.005, abs=cube.spacing)
 
 
 def test_presets_load_and_match_the_design():

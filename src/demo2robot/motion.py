@@ -124,11 +124,15 @@ class MotionModel:
         The robot grasp ``x_g* = T_object_tcp``, length 1.
     gripper : dict
         The gripper spec (the tables of its TOML file).
+    clearance_m : float or None
+        The smallest distance of the open gripper at ``grasp`` to the object's mesh, metres,
+        where grasp adaption measured it.
     """
 
     segments: tuple[SegmentModel, ...]
     grasp: SE3
     gripper: dict[str, Any]
+    clearance_m: float | None = None
 
     def generate(self, T_world_object: SE3, rate: float = 30.0) -> RobotTrajectory:
         """TCP poses for the object standing at ``T_world_object`` before manipulation.
@@ -329,7 +333,10 @@ def model_record(model: MotionModel) -> dict[str, Any]:
         "format": FORMAT,
         "version": VERSION,
         "frame": "TCP poses in the object's frame at the start of the manipulation",
-        "grasp": grasp_record(model.grasp),
+        "grasp": {
+            **grasp_record(model.grasp),
+            **({} if model.clearance_m is None else {"clearance_m": model.clearance_m}),
+        },
         "gripper": model.gripper,
         "segments": [
             {
@@ -426,8 +433,21 @@ def model_from_record(data: Any, source: str) -> MotionModel:
                 covariances=cov,
             )
         )
+    clearance_m = g.get("clearance_m")
+    if clearance_m is not None and (
+        isinstance(clearance_m, bool)
+        or not isinstance(clearance_m, int | float)
+        or not np.isfinite(clearance_m)
+        or clearance_m < 0
+    ):
+        raise InputError("grasp.clearance_m must be a non-negative number", source)
     grasp = SE3.from_pos_quat(position, quat / np.linalg.norm(quat))
-    return MotionModel(tuple(segments), grasp, dict(data["gripper"]))
+    return MotionModel(
+        tuple(segments),
+        grasp,
+        dict(data["gripper"]),
+        None if clearance_m is None else float(clearance_m),
+    )
 
 
 def write_model(path: str | Path, model: MotionModel) -> None:

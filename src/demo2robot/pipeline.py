@@ -4,6 +4,7 @@ motion model (correct, adapt the grasp, retarget, fit)."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -312,5 +313,6 @@ def learn(
         motion = fit_motion_model(robot, frames, chosen.grasp, spec.record(), motion_options)
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    motion = dataclasses.replace(motion, clearance_m=chosen.clearance_m)
     seconds["fit"] = time.perf_counter() - clock
     return LearnedTask(motion, demos, chosen, robot, frames, seconds, X_G)

@@ -68,8 +68,8 @@ def sample_antipodal(
     found_R: list[FloatArray] = []
     found_t: list[FloatArray] = []
     P, N = model.points, model.normals
-    clearance_margin = model.spacing
-    options = GraspOptions()
+    # every face of the open gripper keeps a sample spacing from the surface
+    options = GraspOptions(clearance_margin=model.spacing, inner_clearance=model.spacing)
     demo = SE3.identity(1)  # d_d is not needed here; evaluate() wants a reference
     while len(found_t) < count and tried < limit:
         i = int(rng.integers(len(P)))
@@ -98,7 +98,7 @@ def sample_antipodal(
         R = np.array(Rs)
         poses = SE3(R, np.repeat(centre[None], approaches, axis=0))
         ev = evaluate(poses.translation, poses.quat_xyzw, model, gripper, demo, options)
-        for k in np.flatnonzero(ev.clearance >= clearance_margin):
+        for k in np.flatnonzero(ev.clearance >= 0):
             if not collides(model, gripper, poses[int(k)]):
                 found_R.append(R[k])
                 found_t.append(centre)

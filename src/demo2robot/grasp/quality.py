@@ -15,9 +15,12 @@ pose:
   from the TCP to ``p_c``, the mean of those projections; otherwise the distance to the closest
   face centre ``p_o`` plus ``R``;
 * ``psi = w d_g + (1 - w) d_d`` (eq. 9);
-* ``clearance``: the smallest signed distance of a surface sample to the open gripper's boxes
-  (negative inside one, and negative when a box's centre is inside the solid), a continuous
-  stand-in for the collision constraint that :func:`collides` then checks exactly.
+* the clearance, a continuous stand-in for the collision constraint that :func:`collides`
+  then checks exactly: the open gripper's boxes grown by margins (the palm and the fingers'
+  outer, back, tip and side faces by ``clearance_margin``, 1 cm, what a compliant arm needs on
+  the way in; the fingers' inner faces, which close anyway, by ``inner_clearance``, 3 mm), and
+  the slack of the surface samples against them (``outer``, ``inner``: not negative where the
+  pose keeps its margins, negative when a box's centre is inside the solid).
 
 Given candidate grasps from a planner (``candidates``), ``d_g`` becomes the distance to the
 closest one, measured like ``d_d`` (the paper's last paragraph of §V-A).
@@ -71,12 +74,18 @@ class GraspOptions:
     position_bound, quaternion_bound : float
         Bounds of the refinement around each start, per position and per quaternion component.
     clearance_margin : float or None
-        Distance the samples must keep from the open gripper's boxes, metres (None: the
-        sample spacing, the least that makes up for a box edge passing between samples). The
-        default, 1 cm, also leaves room for the millimetres by which a compliant arm strays
-        from its commanded path on the way in: with the spacing alone (3 mm), a simulated
-        drawer grasp was brushed by a finger during the reach. The result is checked exactly
-        against the mesh as well.
+        Distance the surface must keep from the open gripper's palm and from its fingers'
+        outer, back, tip and side faces, metres (None: the sample spacing). The default, 1 cm,
+        leaves room for the millimetres by which a compliant arm strays from its commanded
+        path on the way in: with the spacing alone (3 mm), a simulated drawer grasp was
+        brushed by a finger during the reach. It is a preference: where no pose keeps it, the
+        search takes the collision-free poses.
+    inner_clearance : float
+        Distance the surface must keep from the fingers' inner faces, which close on it
+        anyway, metres. Where the part leaves less room between the fingers than that, the
+        search keeps half the room there is. Margins grow the gripper's boxes along their
+        axes (a box grown by a margin, not rounded); the result is checked exactly against
+        the mesh as well, and its distance to the mesh reported (``clearance_m``).
     max_iterations : int
         Iterations of each local refinement (SLSQP).
     max_evaluations : int
@@ -98,6 +107,7 @@ class GraspOptions:
     position_bound: float = 0.03
     quaternion_bound: float = 0.5
     clearance_margin: float | None = 0.01
+    inner_clearance: float = 0.003
     max_iterations: int = 60
     max_evaluations: int = 120
     tolerance: float = 1e-6
@@ -114,8 +124,15 @@ class GraspOptions:
         for key, value in positive.items():
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{key} must be positive, got {value}")
-        if self.R < 0 or self.grid_margin < 0:
-            raise ValueError("R and grid_margin must not be negative")
+        nonnegative = {
+            "R": self.R,
+            "grid_margin": self.grid_margin,
+            "inner_clearance": self.inner_clearance,
+            "clearance_margin": 0.0 if self.clearance_margin is None else self.clearance_margin,
+        }
+        for key, value in nonnegative.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{key} must not be negative, got {value}")
         counts = {
             "starts": self.starts,
             "max_orientations": self.max_orientations,
@@ -135,102 +152,221 @@ def _ramp(u, width):
     return min(max(u / width + 0.5, 0.0), 1.0)
 
 
+@njit(cache=True)
+def _cell_index(points, origin, cell, dims):
+    """The linear cell number of each point in a lattice of cubes of side ``cell``."""
+    n = points.shape[0]
+    out = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c0 = min(max(int((points[i, 0] - origin[0]) / cell), 0), dims[0] - 1)
+        c1 = min(max(int((points[i, 1] - origin[1]) / cell), 0), dims[1] - 1)
+        c2 = min(max(int((points[i, 2] - origin[2]) / cell), 0), dims[2] - 1)
+        out[i] = (c0 * dims[1] + c1) * dims[2] + c2
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class SampleCells:
+    """Surface samples sorted into cubic cells of side ``cell``, so that the samples in a box
+    are those of a block of cells.
+
+    Attributes
+    ----------
+    points : ndarray, shape (m, 3)
+        The samples, in cell order.
+    starts : ndarray, shape (c + 1,)
+        Cell ``k`` holds ``points[starts[k]:starts[k + 1]]``.
+    origin : ndarray, shape (3,)
+    cell : float
+    dims : ndarray, shape (3,), int
+    """
+
+    points: FloatArray
+    starts: NDArray[np.int64]
+    origin: FloatArray
+    cell: float
+    dims: NDArray[np.int64]
+
+    @classmethod
+    def build(
+        cls, points: FloatArray, cell: float = 0.02, max_cells: int = 2_000_000
+    ) -> SampleCells:
+        """Sort ``points`` (m, 3) into cells of side at least ``cell`` (more where the
+        points' bounding box would need over ``max_cells`` cells)."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        lo = points.min(axis=0) if len(points) else np.zeros(3)
+        span = (points.max(axis=0) - lo) if len(points) else np.zeros(3)
+        side = max(cell, float(np.prod(span + cell) / max_cells) ** (1 / 3))
+        dims = np.maximum(np.ceil((span + 1e-12) / side).astype(np.int64), 1)
+        key = _cell_index(points, lo, side, dims)
+        order = np.argsort(key, kind="stable")
+        starts = np.searchsorted(key[order], np.arange(int(np.prod(dims)) + 1))
+        return cls(np.ascontiguousarray(points[order]), starts.astype(np.int64), lo, side, dims)
+
+
 @njit(cache=True, parallel=True)
-def _in_gripper_and_clearance(
+def _pose_terms(
     points,
-    centre,
-    first,
-    last,
+    starts,
+    origin,
+    cell,
+    dims,
     R,
     t,
     half_open,
     half_length,
+    half_width,
     plane_tol,
     centres,
     halves,
-    reach,
+    margin_outer,
+    margin_inner,
+    cap,
     soft,
 ):
-    """Per pose ``k``: the weight of the samples in the gripper (their number when ``soft`` is
-    0, else each weighted by ramps of width ``soft`` across the region's faces), the mean y and
-    z of their projections (TCP frame), and the clearance of the samples to the gripper boxes
-    (capped at ``reach``).
+    """Per pose ``k`` (rotation ``R[k]``, TCP ``t[k]``), from the samples within ``reach``:
 
-    The poses come in groups ``first[g]:last[g]`` at (nearly) one position ``centre[g]``: each
-    group first gathers the samples within ``reach`` (plus its spread) of that position, its
-    poses (the grid's orientations, a gradient's steps) then look at those only.
+    0. the weight of the samples in the gripper (their number when ``soft`` is 0, else each
+       weighted by ramps of width ``soft`` across the region's faces);
+    1, 2. the mean y and z of their projections (TCP frame);
+    3. ``outer``: the smallest slack of a sample against the palm, and against a finger from
+       outside its inner face: ``max_a(e_a - margin_outer)`` over the axes a, where ``e_a`` is
+       how far the sample lies beyond the box's face along a (negative inside the box);
+    4. ``inner``: the same against a finger from its inner side, the inner face needing only
+       ``margin_inner``: ``max(e_x - margin_outer, e_z - margin_outer, e_y - margin_inner)``;
+    5. ``room``: the smallest gap ``e_y`` between a finger's inner face and a sample in front
+       of it (within ``margin_outer`` of the finger's x and z extent): the largest inner margin
+       the pose keeps;
+    6, 7. the lowest and highest y of the samples in the fingers' footprint (``|x| <=
+       half_width``, ``|z| <= half_length``) between their outer faces: where the part that the
+       fingers would close on lies.
+
+    A pose keeps its margins where ``outer`` and ``inner`` are not negative. Only samples within
+    ``cap`` of the gripper's bounding box count: slacks are capped at ``cap - margin_outer``,
+    the room at ``cap`` (``cap`` at least the outer margin and the plane tolerance). Each pose
+    looks only at the cells (sides ``cell``) that the grown box's bounding box in the object
+    frame overlaps.
     """
-    m, n, groups = R.shape[0], points.shape[0], centre.shape[0]
-    weight = np.zeros(m)
-    mean_y = np.zeros(m)
-    mean_z = np.zeros(m)
-    clearance = np.full(m, reach)
-    reach2 = reach * reach
-    for g in prange(groups):
-        spread = 0.0
-        for k in range(first[g], last[g]):
-            e0, e1, e2 = t[k, 0] - centre[g, 0], t[k, 1] - centre[g, 1], t[k, 2] - centre[g, 2]
-            spread = max(spread, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
-        r2 = (reach + spread) ** 2
-        near = np.empty(n, dtype=np.int64)
-        count = 0
-        for i in range(n):
-            d0 = points[i, 0] - centre[g, 0]
-            d1 = points[i, 1] - centre[g, 1]
-            d2 = points[i, 2] - centre[g, 2]
-            if d0 * d0 + d1 * d1 + d2 * d2 <= r2:
-                near[count] = i
-                count += 1
-        for k in range(first[g], last[g]):
-            sy = 0.0
-            sz = 0.0
-            sw = 0.0
-            best = reach
-            for j in range(count):
-                i = near[j]
-                d0 = points[i, 0] - t[k, 0]
-                d1 = points[i, 1] - t[k, 1]
-                d2 = points[i, 2] - t[k, 2]
-                if d0 * d0 + d1 * d1 + d2 * d2 > reach2:
+    m = R.shape[0]
+    out = np.empty((m, 8))
+    outer_y = half_open + 2.0 * halves[0, 1]
+    # the gripper's bounding box, grown by how far a sample can matter (``cap``, beyond
+    # which the slacks are capped): samples outside it are skipped after their transform
+    box_lo = np.empty(3)
+    box_hi = np.empty(3)
+    for a in range(3):
+        box_lo[a] = np.min(centres[:, a] - halves[:, a]) - cap
+        box_hi[a] = np.max(centres[:, a] + halves[:, a]) + cap
+    grown_c = np.empty(3)
+    grown_h = np.empty(3)
+    for a in range(3):
+        grown_c[a] = 0.5 * (box_lo[a] + box_hi[a])
+        grown_h[a] = 0.5 * (box_hi[a] - box_lo[a])
+    for k in prange(m):
+        sy = 0.0
+        sz = 0.0
+        sw = 0.0
+        outer = cap - margin_outer
+        inner = cap - margin_outer
+        room = cap
+        y_lo = np.inf
+        y_hi = -np.inf
+        # the cells that the grown box's bounding box, in the object frame, overlaps
+        lo_i = np.empty(3, dtype=np.int64)
+        hi_i = np.empty(3, dtype=np.int64)
+        for a in range(3):
+            c = t[k, a] + R[k, a, 0] * grown_c[0] + R[k, a, 1] * grown_c[1]
+            c += R[k, a, 2] * grown_c[2]
+            h = abs(R[k, a, 0]) * grown_h[0] + abs(R[k, a, 1]) * grown_h[1]
+            h += abs(R[k, a, 2]) * grown_h[2]
+            lo_i[a] = max(int((c - h - origin[a]) // cell), 0)
+            hi_i[a] = min(int((c + h - origin[a]) // cell) + 1, dims[a])
+        for a in range(lo_i[0], hi_i[0]):
+            for b in range(lo_i[1], hi_i[1]):
+                if lo_i[2] >= hi_i[2]:
                     continue
-                # q = R' (p - t)
-                x = R[k, 0, 0] * d0 + R[k, 1, 0] * d1 + R[k, 2, 0] * d2
-                y = R[k, 0, 1] * d0 + R[k, 1, 1] * d1 + R[k, 2, 1] * d2
-                z = R[k, 0, 2] * d0 + R[k, 1, 2] * d1 + R[k, 2, 2] * d2
-                wi = _ramp(half_open - abs(y), soft)
-                if wi > 0.0:
-                    wi *= _ramp(half_length - abs(z), soft) * _ramp(plane_tol - abs(x), soft)
-                    sw += wi
-                    sy += wi * y
-                    sz += wi * z
-                for b in range(centres.shape[0]):
-                    ex = abs(x - centres[b, 0]) - halves[b, 0]
-                    ey = abs(y - centres[b, 1]) - halves[b, 1]
-                    ez = abs(z - centres[b, 2]) - halves[b, 2]
-                    inside = max(ex, max(ey, ez))
-                    if inside < 0.0:
-                        sd = inside
-                    else:
-                        ox, oy, oz = max(ex, 0.0), max(ey, 0.0), max(ez, 0.0)
-                        sd = math.sqrt(ox * ox + oy * oy + oz * oz)
-                    best = min(best, sd)
-            weight[k] = sw
-            if sw > 0.0:
-                mean_y[k] = sy / sw
-                mean_z[k] = sz / sw
-            clearance[k] = best
-    return weight, mean_y, mean_z, clearance
+                base = (a * dims[1] + b) * dims[2]
+                for i in range(starts[base + lo_i[2]], starts[base + hi_i[2]]):
+                    d0 = points[i, 0] - t[k, 0]
+                    d1 = points[i, 1] - t[k, 1]
+                    d2 = points[i, 2] - t[k, 2]
+                    # q = R' (p - t)
+                    x = R[k, 0, 0] * d0 + R[k, 1, 0] * d1 + R[k, 2, 0] * d2
+                    if x < box_lo[0] or x > box_hi[0]:
+                        continue
+                    y = R[k, 0, 1] * d0 + R[k, 1, 1] * d1 + R[k, 2, 1] * d2
+                    if y < box_lo[1] or y > box_hi[1]:
+                        continue
+                    z = R[k, 0, 2] * d0 + R[k, 1, 2] * d1 + R[k, 2, 2] * d2
+                    if z < box_lo[2] or z > box_hi[2]:
+                        continue
+                    wi = _ramp(half_open - abs(y), soft)
+                    if wi > 0.0:
+                        wi *= _ramp(half_length - abs(z), soft) * _ramp(plane_tol - abs(x), soft)
+                        sw += wi
+                        sy += wi * y
+                        sz += wi * z
+                    if abs(x) <= half_width and abs(z) <= half_length and abs(y) < outer_y:
+                        y_lo = min(y_lo, y)
+                        y_hi = max(y_hi, y)
+                    for g in range(centres.shape[0]):
+                        ex = abs(x - centres[g, 0]) - halves[g, 0] - margin_outer
+                        dy = y - centres[g, 1]
+                        ey = abs(dy) - halves[g, 1]
+                        ez = abs(z - centres[g, 2]) - halves[g, 2] - margin_outer
+                        if g < 2 and dy * centres[g, 1] < 0.0:  # a finger, from its inner side
+                            inner = min(inner, max(max(ex, ez), ey - margin_inner))
+                            if ex < 0.0 and ez < 0.0:
+                                room = min(room, ey)
+                        else:
+                            outer = min(outer, max(max(ex, ez), ey - margin_outer))
+        out[k, 0] = sw
+        out[k, 1] = sy / sw if sw > 0.0 else 0.0
+        out[k, 2] = sz / sw if sw > 0.0 else 0.0
+        out[k, 3] = outer
+        out[k, 4] = inner
+        out[k, 5] = room
+        out[k, 6] = y_lo
+        out[k, 7] = y_hi
+    return out
 
 
 @dataclass(frozen=True, eq=False)
 class Evaluation:
-    """The objective's parts at a batch of poses, each of shape (m,)."""
+    """The objective's parts at a batch of poses, each of shape (m,).
+
+    Attributes
+    ----------
+    psi, d_g, d_d : ndarray
+        Eq. 9, 10 and 5.
+    in_gripper : ndarray of bool
+    outer, inner : ndarray
+        Slack of the surface samples against the open gripper grown by its margins, metres:
+        ``outer`` against the palm and the fingers' outer, back, tip and side faces (grown by
+        ``clearance_margin``), ``inner`` against the fingers' inner faces (grown by
+        ``inner_clearance``). A pose keeps its margins where both are not negative; a gripper
+        buried in the solid has a negative ``outer``.
+    room : ndarray
+        The smallest gap between a finger's inner face and the surface in front of it: the
+        largest inner margin the pose could keep.
+    part_y : ndarray, shape (m, 2)
+        The lowest and highest y (TCP frame) of the surface in the fingers' footprint between
+        their outer faces (``inf``, ``-inf`` where there is none): the part they close on.
+    """
 
     psi: FloatArray
     d_g: FloatArray
     d_d: FloatArray
     in_gripper: NDArray[np.bool_]
-    clearance: FloatArray
+    outer: FloatArray
+    inner: FloatArray
+    room: FloatArray
+    part_y: FloatArray
+
+    @property
+    def clearance(self) -> FloatArray:
+        """``min(outer, inner)``: not negative where the pose keeps every margin."""
+        return np.minimum(self.outer, self.inner)
 
 
 def demonstrated_grasps(hand: Trajectory, obj: Trajectory, labels: Sequence[str]) -> SE3:
@@ -292,6 +428,12 @@ def _flange_poses(
     return p, Rotation.from_matrix(R @ back.rotation[0]).as_quat()
 
 
+def margins(options: GraspOptions, model: ObjectModel) -> tuple[float, float]:
+    """The outer and the inner clearance margin of ``options`` for ``model``, metres."""
+    outer = model.spacing if options.clearance_margin is None else options.clearance_margin
+    return outer, options.inner_clearance
+
+
 def evaluate(
     position: FloatArray,
     quat_xyzw: FloatArray,
@@ -300,53 +442,51 @@ def evaluate(
     demonstrated: SE3,
     options: GraspOptions,
     candidates: SE3 | None = None,
-    points: FloatArray | None = None,
+    cells: SampleCells | None = None,
     soft: float = 0.0,
 ) -> Evaluation:
     """The objective at poses ``(position, quat_xyzw)`` (shapes (m, 3), (m, 4)) in the
     object frame.
 
-    ``points`` replaces the model's surface samples (a subset near the poses, say); ``soft``
-    > 0 relaxes the in-gripper test to ramps of that width, so that ``d_g`` is continuous for a
+    ``cells`` replaces the model's surface samples (a subset near the poses, say, sorted by
+    :meth:`SampleCells.build`, which is worth doing once for many calls); ``soft`` > 0
+    relaxes the in-gripper test to ramps of that width, so that ``d_g`` is continuous for a
     local optimiser (0, the paper's hard test, by default).
     """
     position = np.ascontiguousarray(position, dtype=np.float64).reshape(-1, 3)
     q = _as_unit_quaternions(np.asarray(quat_xyzw).reshape(-1, 4))
     R = np.ascontiguousarray(Rotation.from_quat(q).as_matrix())
     centres, halves = gripper.boxes()
-    tol = gripper.finger_thickness if options.plane_tolerance is None else options.plane_tolerance
-    reach = gripper.reach + max(tol, 0.0)
-    # group the poses by position (the grid's orientations share one), rounded to 1 mm so
-    # that a gradient's steps share one too
-    _, group = np.unique(np.round(position, 3), axis=0, return_inverse=True)
-    group = group.ravel()
-    order = np.argsort(group, kind="stable")
-    bounds = np.flatnonzero(np.diff(group[order])) + 1
-    first = np.concatenate([[0], bounds]).astype(np.int64)
-    last = np.concatenate([bounds, [len(order)]]).astype(np.int64)
-    centre = np.ascontiguousarray(position[order][first])
-    R_sorted = np.ascontiguousarray(R[order])
-    weight, mean_y, mean_z, clearance = np.empty((4, len(position)))
-    weight[order], mean_y[order], mean_z[order], clearance[order] = _in_gripper_and_clearance(
-        np.ascontiguousarray(model.points if points is None else points, dtype=np.float64),
-        centre,
-        first,
-        last,
-        R_sorted,
-        np.ascontiguousarray(position[order]),
+    tol = plane_tolerance(options, gripper)
+    margin_outer, margin_inner = margins(options, model)
+    if cells is None:
+        cells = SampleCells.build(model.points)
+    terms = _pose_terms(
+        cells.points,
+        cells.starts,
+        cells.origin,
+        cells.cell,
+        cells.dims,
+        R,
+        position,
         gripper.max_opening / 2,
         gripper.finger_length / 2,
+        gripper.finger_width / 2,
         tol,
         centres,
         halves,
-        reach,
+        margin_outer,
+        margin_inner,
+        sample_cap(gripper, options, model),
         soft,
     )
+    weight, mean_y, mean_z, outer = terms[:, 0], terms[:, 1], terms[:, 2], terms[:, 3]
     in_gripper = weight > 0
     # a gripper wholly inside a solid touches no surface: its boxes' centres tell
     world_centres = np.einsum("mij,bj->mbi", R, centres) + position[:, None, :]
-    buried = model.inside(world_centres.reshape(-1, 3)).reshape(len(position), -1).any(axis=1)
-    clearance = np.where(buried, -np.abs(clearance), clearance)
+    inside = model.inside(world_centres.reshape(-1, 3)).reshape(len(position), len(centres))
+    buried = inside.any(axis=1)
+    outer = np.where(buried, -np.abs(outer) - margin_outer, outer)
     if candidates is not None:
         d_g = pose_distance(position, q, candidates, options.beta).min(axis=1)
     else:
@@ -360,13 +500,53 @@ def evaluate(
     frame_p, frame_q = _flange_poses(position, q, R, gripper)
     d_d = demonstration_distance(frame_p, frame_q, demonstrated, options.beta)
     psi = options.w * d_g + (1.0 - options.w) * d_d
-    return Evaluation(psi, d_g, d_d, in_gripper, clearance)
+    return Evaluation(
+        psi,
+        d_g,
+        d_d,
+        in_gripper,
+        outer,
+        terms[:, 4].copy(),
+        terms[:, 5].copy(),
+        terms[:, 6:8].copy(),
+    )
+
+
+def plane_tolerance(options: GraspOptions, gripper: GripperSpec) -> float:
+    """How far from the gripper plane a sample counts as in the gripper, metres."""
+    return gripper.finger_thickness if options.plane_tolerance is None else options.plane_tolerance
+
+
+#: how far beyond the outer margin a sample still counts towards a pose's slacks, metres
+SLACK_RANGE = 0.01
+
+
+def sample_cap(gripper: GripperSpec, options: GraspOptions, model: ObjectModel) -> float:
+    """How far from the gripper's bounding box a sample can matter to a pose's terms: the
+    larger of the outer margin and the plane tolerance, plus :data:`SLACK_RANGE`."""
+    margin_outer, _ = margins(options, model)
+    return max(margin_outer, plane_tolerance(options, gripper)) + SLACK_RANGE
 
 
 def gripper_collision_objects(gripper: GripperSpec) -> list[tuple[fcl.Box, FloatArray]]:
     """The open gripper's boxes as fcl geometries with their centres in the TCP frame."""
     centres, halves = gripper.boxes()
     return [(fcl.Box(*(2 * h)), c) for c, h in zip(centres, halves, strict=True)]
+
+
+def clearance(model: ObjectModel, gripper: GripperSpec, pose: SE3) -> float:
+    """The smallest distance of the open gripper at ``pose`` (``T_object_tcp``, length 1) to
+    the mesh, metres, exactly (fcl); 0 where it collides."""
+    if collides(model, gripper, pose):
+        return 0.0
+    R, t = pose.rotation[0], pose.translation[0]
+    request = fcl.DistanceRequest()
+    nearest = math.inf
+    for box, centre in gripper_collision_objects(gripper):
+        obj = fcl.CollisionObject(box, fcl.Transform(R, R @ centre + t))
+        d = fcl.distance(obj, model.collision_object, request, fcl.DistanceResult())
+        nearest = min(nearest, max(float(d), 0.0))
+    return nearest
 
 
 def collides(model: ObjectModel, gripper: GripperSpec, pose: SE3) -> bool:

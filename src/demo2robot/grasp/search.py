@@ -1,18 +1,31 @@
 """The search for the robot grasp ``x_g*`` (paper eq. 8): a grid, then local refinement.
 
-1. Positions on a ``grid_step`` lattice within ``grid_margin`` of the demonstrated grasp
-   positions, each with a few demonstrated orientations, all evaluated at once
-   (:func:`demo2robot.grasp.quality.evaluate`).
-2. The ``starts`` best grid poses that keep the sampled clearance and are collision free
-   exactly are refined by SLSQP within ``±position_bound`` and ``±quaternion_bound`` per
-   quaternion component, subject to a unit quaternion and the clearance. Gradients are
-   central differences, all of one gradient evaluated as one batch.
-3. The best refined pose that is collision free (exactly, against the mesh) wins; a start that
-   refinement could not improve stays a candidate, so the result is never worse than the grid.
+1. Orientations: the demonstrated ones (their chordal mean, then the farthest), each as the
+   gripper's own frame (the flange of the spec) with the TCP at ``T_flange_tcp`` from it.
+   Positions: TCP positions on a ``grid_step`` lattice within ``grid_margin`` of where the
+   demonstrations put the hand *and* of where they put the TCP for that orientation (the hand's
+   tracked marker sits behind the palm, as the flange does, centimetres from the TCP), wherever
+   the object can be between the fingers. All poses are evaluated at once
+   (:func:`demo2robot.grasp.quality.evaluate`), and every pose that has the object between its
+   fingers is also evaluated centred on the part it closes on, as a parallel gripper centres it
+   when it closes (a 2 cm grid alone seldom fits a part that leaves millimetres of room).
+2. Where no pose holds the object and keeps its margins, the grid's orientations grow by the
+   quarter and half turns of the demonstrated mean frame about its own axes: a hand marker sits
+   on the back of the hand at any angle against the gripper's axes. Where still none does, the
+   inner margin shrinks to half the room the part leaves between the fingers, and last the
+   margins go: a collision-free pose is taken where no pose keeps them.
+3. The ``starts`` best of those poses that are collision free exactly are refined by SLSQP
+   within ``±position_bound`` and ``±quaternion_bound`` per quaternion component, subject to a
+   unit quaternion and the clearances. Gradients are central differences, all of one gradient
+   evaluated as one batch.
+4. The best refined pose that is collision free (exactly, against the whole mesh) and holds
+   the object wins; a start that refinement could not improve stays a candidate, so the result
+   is never worse than the grid.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -27,7 +40,15 @@ from scipy.spatial.transform import Rotation
 from demo2robot.errors import InputError
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.grasp.objects import ObjectModel
-from demo2robot.grasp.quality import Evaluation, GraspOptions, collides, evaluate
+from demo2robot.grasp.quality import (
+    Evaluation,
+    GraspOptions,
+    SampleCells,
+    clearance,
+    collides,
+    evaluate,
+    margins,
+)
 from demo2robot.io.outputs import grasp_record
 from demo2robot.se3 import SE3
 
@@ -42,6 +63,13 @@ FloatArray = NDArray[np.float64]
 _SAME_ORIENTATION = 1.0 - np.cos(np.deg2rad(2.5)) ** 2
 #: central-difference steps: metres for the position, units for the quaternion
 _FD_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4])
+#: how far a refined pose may miss its clearances, metres (SLSQP meets constraints to
+#: about its tolerance); it is checked exactly against the mesh as well
+_SLACK_TOLERANCE = 1e-4
+#: centring moves shorter than this are not evaluated again, metres
+_CENTRING_MIN = 1e-3
+#: demonstrated positions closer than this count as one for the grid's region, metres
+_ANCHOR_RESOLUTION = 0.005
 
 
 class InfeasibleGrasp(InputError):
@@ -59,14 +87,20 @@ class GraspResult:
     psi, d_g, d_d : float
         The objective and its parts at ``grasp``.
     object_in_gripper, collision_free : bool
+    clearance_m : float
+        The smallest distance of the open gripper to the mesh at ``grasp``, metres (exact; 0
+        where it collides).
     seconds : float
         Wall time of the whole search.
     timings : dict of str to float
         Seconds per stage: ``grid``, ``refine``.
     grid_poses : int
-        Poses evaluated on the grid.
+        Poses evaluated on the grid (centred ones included).
     starts : SE3
         The grid poses refinement started from.
+    margins : tuple of float
+        The outer and inner clearance margins the search kept, metres: the options' own, or
+        less where the object left no room for them.
     """
 
     grasp: SE3
@@ -75,24 +109,30 @@ class GraspResult:
     d_d: float
     object_in_gripper: bool
     collision_free: bool
+    clearance_m: float
     seconds: float
     timings: dict[str, float] = field(default_factory=dict)
     grid_poses: int = 0
     starts: SE3 | None = None
+    margins: tuple[float, float] | None = None
 
     def record(self) -> dict[str, object]:
         """The GRASP.json content of ``DESIGN.md``."""
-        return {
+        out: dict[str, object] = {
             **grasp_record(self.grasp),
             "psi": self.psi,
             "d_g": self.d_g,
             "d_d": self.d_d,
             "object_in_gripper": self.object_in_gripper,
             "collision_free": self.collision_free,
+            "clearance_m": self.clearance_m,
             "seconds": self.seconds,
             "timings": dict(self.timings),
             "grid_poses": self.grid_poses,
         }
+        if self.margins is not None:
+            out["margins_m"] = {"outer": self.margins[0], "inner": self.margins[1]}
+        return out
 
 
 def grid_orientations(demonstrated: SE3, count: int) -> FloatArray:
@@ -111,9 +151,21 @@ def grid_orientations(demonstrated: SE3, count: int) -> FloatArray:
     return np.array(chosen)
 
 
-def grid_positions(demonstrated: SE3, step: float, margin: float) -> FloatArray:
-    """Lattice points (p, 3) within ``margin`` (per axis) of a demonstrated position."""
-    p = demonstrated.translation
+def quarter_turns(quat_xyzw: FloatArray) -> FloatArray:
+    """The quarter and half turns of the frame ``quat_xyzw`` (4,) about its own x, y and z
+    axes: 9 unit quaternions (9, 4)."""
+    turns = [
+        Rotation.from_rotvec(angle * np.eye(3)[axis])
+        for axis in range(3)
+        for angle in (np.pi / 2, np.pi, -np.pi / 2)
+    ]
+    base = Rotation.from_quat(quat_xyzw)
+    return np.array([(base * turn).as_quat(canonical=True) for turn in turns])
+
+
+def grid_positions(anchors: FloatArray, step: float, margin: float) -> FloatArray:
+    """Lattice points (p, 3) within ``margin`` (per axis) of an anchor point (a, 3)."""
+    p = np.asarray(anchors, dtype=np.float64).reshape(-1, 3)
     lo = np.floor((p.min(axis=0) - margin) / step) * step
     hi = p.max(axis=0) + margin + 1e-9
     axes = [np.arange(a, b, step) for a, b in zip(lo, hi, strict=True)]
@@ -131,46 +183,142 @@ class _OutOfEvaluations(Exception):
     """The refinement used up ``GraspOptions.max_evaluations``."""
 
 
-class _Refinement:
-    """One SLSQP refinement; caches the batch of each gradient so that the objective and the
-    clearance share it, and remembers the best feasible point it evaluated, which it returns
-    when SLSQP runs out of evaluations (its line search can thrash on this non-smooth
-    objective)."""
+@dataclass(frozen=True)
+class _Candidates:
+    """Evaluated grid poses: positions (m, 3), TCP quaternions (m, 4), their evaluation."""
+
+    P: FloatArray
+    Q: FloatArray
+    ev: Evaluation
+
+    @staticmethod
+    def join(parts: list[_Candidates]) -> _Candidates:
+        ev = [p.ev for p in parts]
+        fields = {f.name: np.concatenate([getattr(e, f.name) for e in ev]) for f in _EV_FIELDS}
+        return _Candidates(
+            np.concatenate([p.P for p in parts]),
+            np.concatenate([p.Q for p in parts]),
+            Evaluation(**fields),
+        )
+
+
+_EV_FIELDS = dataclasses.fields(Evaluation)
+
+
+class _Search:
+    """The grid stage of :func:`adapt_grasp`: which poses, evaluated on which samples."""
 
     def __init__(
         self,
+        demonstrated: SE3,
         model: ObjectModel,
         gripper: GripperSpec,
-        demonstrated: SE3,
         options: GraspOptions,
         candidates: SE3 | None,
-        margin: float,
     ):
-        self.args = (model, gripper, demonstrated, options, candidates)
-        self.margin = margin
+        self.demonstrated, self.model, self.gripper = demonstrated, model, gripper
+        self.options, self.candidates = options, candidates
+        self.flange_tcp = gripper.tcp_in_flange if gripper.tcp_in_flange is not None else None
+        anchors = np.unique(np.round(demonstrated.translation / _ANCHOR_RESOLUTION), axis=0)
+        self.hands = anchors * _ANCHOR_RESOLUTION
+        self.cells = SampleCells.build(model.points)
+        # farther than this from the surface, nothing can be between the fingers
+        self.holding_reach = float(
+            np.linalg.norm(
+                [gripper.max_opening / 2, gripper.finger_length / 2, gripper.finger_thickness]
+            )
+        )
+
+    def tcp_quaternions(self, flange_xyzw: FloatArray) -> FloatArray:
+        """TCP orientations (k, 4) for gripper-frame orientations (k, 4)."""
+        if self.flange_tcp is None:
+            return flange_xyzw
+        r = Rotation.from_quat(flange_xyzw) * Rotation.from_matrix(self.flange_tcp.rotation[0])
+        return np.asarray(r.as_quat(), dtype=np.float64)
+
+    def positions(self, flange_xyzw: FloatArray) -> FloatArray:
+        """Grid TCP positions for one gripper-frame orientation (4,): near the demonstrated
+        hand positions, the TCP positions they imply, and the way between, where the object
+        can be between the fingers."""
+        opt = self.options
+        anchors = self.hands
+        if self.flange_tcp is not None:
+            offset = Rotation.from_quat(flange_xyzw).apply(self.flange_tcp.translation[0])
+            steps = int(np.ceil(np.linalg.norm(offset) / (opt.grid_step / 2)))
+            s = np.linspace(0.0, 1.0, steps + 1)
+            anchors = (self.hands[:, None, :] + s[None, :, None] * offset).reshape(-1, 3)
+        lattice = grid_positions(anchors, opt.grid_step, opt.grid_margin)
+        dist, _ = self.model.sample_tree.query(lattice, distance_upper_bound=self.holding_reach)
+        return lattice[np.isfinite(dist)]
+
+    def evaluate(self, P: FloatArray, Q: FloatArray, options: GraspOptions) -> Evaluation:
+        return evaluate(
+            P, Q, self.model, self.gripper, self.demonstrated, options, self.candidates, self.cells
+        )
+
+    def grid(self, flange_xyzw: FloatArray, options: GraspOptions) -> _Candidates:
+        """The grid poses of gripper-frame orientations (k, 4), and those of them that hold
+        the object centred on the part between their fingers."""
+        tcp_q = self.tcp_quaternions(flange_xyzw)
+        per = [self.positions(f) for f in flange_xyzw]
+        P = np.concatenate(per)
+        Q = np.repeat(tcp_q, [len(p) for p in per], axis=0)
+        plain = _Candidates(P, Q, self.evaluate(P, Q, options))
+        return _Candidates.join([plain, self.centred(plain, options)])
+
+    def centred(self, grid: _Candidates, options: GraspOptions) -> _Candidates:
+        """The poses of ``grid`` that hold the object, moved along their closing axis to the
+        middle of the part between their fingers."""
+        part = grid.ev.part_y
+        found = np.isfinite(part).all(axis=1)
+        shift = np.zeros(len(part))
+        shift[found] = 0.5 * (part[found, 0] + part[found, 1])
+        move = grid.ev.in_gripper & (np.abs(shift) > _CENTRING_MIN)
+        P, Q = grid.P[move], grid.Q[move]
+        y_axis = Rotation.from_quat(Q).apply([0.0, 1.0, 0.0]) if len(Q) else np.zeros((0, 3))
+        P = P + shift[move, None] * y_axis
+        return _Candidates(P, Q, self.evaluate(P, Q, options))
+
+
+def _feasible(ev: Evaluation, inner_margin: float | None = None) -> NDArray[np.bool_]:
+    """Poses that hold the object and keep their margins (the inner one ``inner_margin``
+    where given, read from the room the pose leaves)."""
+    inner_ok = ev.inner >= 0 if inner_margin is None else ev.room >= inner_margin
+    return np.asarray(ev.in_gripper & (ev.outer >= 0) & inner_ok)
+
+
+class _Refinement:
+    """One SLSQP refinement; caches the batch of each gradient so that the objective and the
+    clearances share it, and remembers the best feasible point it evaluated, which it returns
+    when SLSQP runs out of evaluations (its line search can thrash on this non-smooth
+    objective)."""
+
+    def __init__(self, search: _Search, options: GraspOptions):
+        self.search = search
+        self.options = options
         self._x: FloatArray | None = None
         self._jac: tuple[FloatArray, FloatArray] | None = None
         self._at: FloatArray | None = None
         self._value: Evaluation | None = None
-        self.points = model.points
         self.evaluations = 0
         self.best: tuple[float, FloatArray] | None = None
 
-    def near(self, x0: FloatArray) -> None:
-        """Keep only the samples the gripper can reach from within the bounds around ``x0``."""
-        model, gripper, _, opt, _ = self.args
-        radius = gripper.reach + np.sqrt(3) * opt.position_bound + self.margin + model.spacing
-        self.points = model.points[np.linalg.norm(model.points - x0[:3], axis=1) <= radius]
-        self._x = self._at = None
-
     def _eval(self, X: FloatArray, soft: bool = True) -> Evaluation:
-        model = self.args[0]
+        s = self.search
         if soft:
             self.evaluations += 1
-            if self.evaluations > self.args[3].max_evaluations:
+            if self.evaluations > self.options.max_evaluations:
                 raise _OutOfEvaluations
         return evaluate(
-            X[:, :3], X[:, 3:], *self.args, points=self.points, soft=model.spacing if soft else 0.0
+            X[:, :3],
+            X[:, 3:],
+            s.model,
+            s.gripper,
+            s.demonstrated,
+            self.options,
+            s.candidates,
+            s.cells,
+            soft=s.model.spacing if soft else 0.0,
         )
 
     def exact(self, x: FloatArray) -> Evaluation:
@@ -180,8 +328,8 @@ class _Refinement:
     def value(self, x: FloatArray) -> Evaluation:
         if self._at is None or not np.array_equal(x, self._at):
             self._at, self._value = x.copy(), self._eval(x[None])
-            psi, feasible = float(self._value.psi[0]), self._value.clearance[0] >= self.margin
-            if feasible and (self.best is None or psi < self.best[0]):
+            psi = float(self._value.psi[0])
+            if self._value.clearance[0] >= 0 and (self.best is None or psi < self.best[0]):
                 self.best = (psi, x.copy())
         assert self._value is not None
         return self._value
@@ -191,29 +339,30 @@ class _Refinement:
             steps = np.diag(_FD_STEP)
             batch = self._eval(np.concatenate([x + steps, x - steps]))
             g_psi = (batch.psi[:7] - batch.psi[7:]) / (2 * _FD_STEP)
-            g_cl = (batch.clearance[:7] - batch.clearance[7:]) / (2 * _FD_STEP)
+            slack = np.stack([batch.outer, batch.inner])
+            g_cl = (slack[:, :7] - slack[:, 7:]) / (2 * _FD_STEP)
             self._x, self._jac = x.copy(), (g_psi, g_cl)
         assert self._jac is not None
         return self._jac
 
     def run(self, x0: FloatArray) -> FloatArray:
-        self.near(x0)
         self.evaluations, self.best = 0, None
-        opt = self.args[3]
+        opt = self.options
         bounds = [(v - opt.position_bound, v + opt.position_bound) for v in x0[:3]]
         qb = opt.quaternion_bound
         bounds += [(max(v - qb, -1.0), min(v + qb, 1.0)) for v in x0[3:]]
+
+        def slack(x: FloatArray) -> FloatArray:
+            ev = self.value(x)
+            return np.array([ev.outer[0], ev.inner[0]])
+
         constraints: Any = [
             {
                 "type": "eq",
                 "fun": lambda x: float(x[3:] @ x[3:] - 1.0),
                 "jac": lambda x: np.concatenate([np.zeros(3), 2 * x[3:]]),
             },
-            {
-                "type": "ineq",
-                "fun": lambda x: float(self.value(x).clearance[0] - self.margin),
-                "jac": lambda x: self.gradients(x)[1],
-            },
+            {"type": "ineq", "fun": slack, "jac": lambda x: self.gradients(x)[1]},
         ]
         slsqp_options: Any = {"maxiter": opt.max_iterations, "ftol": opt.tolerance}
         try:
@@ -231,6 +380,44 @@ class _Refinement:
             return x0 if self.best is None else self.best[1]
         log.debug("SLSQP: %s, %d iterations, %d evaluations", res.message, res.nit, res.nfev)
         return np.asarray(res.x, dtype=np.float64)
+
+
+def _grid_stage(search: _Search) -> tuple[_Candidates, NDArray[np.bool_], GraspOptions]:
+    """The grid poses, which of them may start a refinement, and the options (margins) they
+    keep: the demonstrated orientations first, then their quarter and half turns, then less
+    inner room, then no margins; see the module's description."""
+    opt, demonstrated = search.options, search.demonstrated
+    flange_q = grid_orientations(demonstrated, opt.max_orientations)
+    grid = search.grid(flange_q, opt)
+    ok = _feasible(grid.ev)
+    if ok.any():
+        return grid, ok, opt
+    log.info("grasp adaption: no demonstrated orientation holds the object, turning them")
+    grid = _Candidates.join([grid, search.grid(quarter_turns(flange_q[0]), opt)])
+    ok = _feasible(grid.ev)
+    if ok.any():
+        return grid, ok, opt
+    ev = grid.ev
+    holding = ev.in_gripper & (ev.outer >= 0) & (ev.room > 0)
+    if holding.any():
+        inner = min(opt.inner_clearance, 0.5 * float(ev.room[holding].max()))
+        log.info("grasp adaption: the part leaves %.1f mm between the fingers", 1e3 * inner)
+        return grid, _feasible(ev, inner), dataclasses.replace(opt, inner_clearance=inner)
+    # last, the outer margin shrinks to what the samples can resolve, a sample spacing
+    spacing = search.model.spacing
+    bare = dataclasses.replace(opt, clearance_margin=min(margins(opt, search.model)[0], spacing))
+    grid = _Candidates(grid.P, grid.Q, search.evaluate(grid.P, grid.Q, bare))
+    ev = grid.ev
+    holding = ev.in_gripper & (ev.outer >= 0) & (ev.room > 0)
+    if not holding.any():
+        return grid, holding, bare
+    inner = min(opt.inner_clearance, 0.5 * float(ev.room[holding].max()))
+    log.info(
+        "grasp adaption: no pose keeps the margins, keeping %.1f mm (outer) and %.1f mm (inner)",
+        1e3 * spacing,
+        1e3 * inner,
+    )
+    return grid, _feasible(ev, inner), dataclasses.replace(bare, inner_clearance=inner)
 
 
 def adapt_grasp(
@@ -263,28 +450,23 @@ def adapt_grasp(
     if len(demonstrated) == 0:
         raise ValueError("no demonstrated grasps")
     t0 = time.perf_counter()
-    margin = model.spacing if opt.clearance_margin is None else opt.clearance_margin
-    positions = grid_positions(demonstrated, opt.grid_step, opt.grid_margin)
-    quats = grid_orientations(demonstrated, opt.max_orientations)
-    P = np.repeat(positions, len(quats), axis=0)
-    Q = np.tile(quats, (len(positions), 1))
-    grid = evaluate(P, Q, model, gripper, demonstrated, opt, candidates)
-    clear = grid.clearance >= margin
-    if not clear.any():
-        raise InfeasibleGrasp(
-            f"no collision-free gripper pose on the {opt.grid_step * 100:.0f} cm grid within "
-            f"{opt.grid_margin * 100:.0f} cm of the demonstrated grasps"
-        )
-    if not (clear & grid.in_gripper).any():
+    search = _Search(demonstrated, model, gripper, opt, candidates)
+    grid, ok, kept = _grid_stage(search)
+    if not ok.any():
+        free = (grid.ev.outer >= 0) & (grid.ev.inner >= 0)
+        where = f"within {opt.grid_margin * 100:.0f} cm of the demonstrated grasps"
+        if not free.any():
+            raise InfeasibleGrasp(
+                f"no collision-free gripper pose on the {opt.grid_step * 100:.0f} cm grid " + where
+            )
         raise InfeasibleGrasp(
             f"the object does not fit in the gripper (max opening {gripper.max_opening * 100:.1f}"
-            f" cm) at any collision-free pose within {opt.grid_margin * 100:.0f} cm of the "
-            "demonstrated grasps"
+            f" cm) at any collision-free pose {where}"
         )
-    order = np.flatnonzero(clear)[np.argsort(grid.psi[clear], kind="stable")]
+    order = np.flatnonzero(ok)[np.argsort(grid.ev.psi[ok], kind="stable")]
     starts: list[FloatArray] = []
     for i in order:
-        x = np.concatenate([P[i], Q[i]])
+        x = np.concatenate([grid.P[i], grid.Q[i]])
         if not collides(model, gripper, _pose(x)):
             starts.append(x)
             if len(starts) == opt.starts:
@@ -293,17 +475,18 @@ def adapt_grasp(
         raise InfeasibleGrasp("every grid pose that keeps its clearance collides with the mesh")
     t_grid = time.perf_counter()
 
-    refine = _Refinement(model, gripper, demonstrated, opt, candidates, margin)
+    refine = _Refinement(search, kept)
     best_x, best_psi = starts[0], float("inf")
     for x0 in starts:
         refined = refine.run(x0)
         for x in (refined, x0):
             x = np.concatenate([x[:3], x[3:] / np.linalg.norm(x[3:])])
-            psi = float(refine.exact(x).psi[0])
-            if psi < best_psi and not collides(model, gripper, _pose(x)):
+            ev = refine.exact(x)
+            psi = float(ev.psi[0])
+            holds = bool(ev.in_gripper[0]) and float(ev.clearance[0]) >= -_SLACK_TOLERANCE
+            if psi < best_psi and holds and not collides(model, gripper, _pose(x)):
                 best_x, best_psi = x, psi
     t_end = time.perf_counter()
-    refine.points = model.points
     result = _result(
         _pose(best_x),
         refine.exact(best_x),
@@ -311,16 +494,19 @@ def adapt_grasp(
         gripper,
         t_end - t0,
         timings={"grid": t_grid - t0, "refine": t_end - t_grid},
-        grid_poses=len(P),
+        grid_poses=len(grid.P),
         starts=SE3.from_pos_quat(np.array(starts)[:, :3], np.array(starts)[:, 3:]),
+        margins=margins(kept, model),
     )
     log.info(
-        "grasp adaption: %d grid poses, %d starts, psi %.4g (d_g %.4g, d_d %.4g), %.3f s",
-        len(P),
+        "grasp adaption: %d grid poses, %d starts, psi %.4g (d_g %.4g, d_d %.4g), "
+        "clearance %.1f mm, %.3f s",
+        len(grid.P),
         len(starts),
         result.psi,
         result.d_g,
         result.d_d,
+        1e3 * result.clearance_m,
         result.seconds,
     )
     return result
@@ -350,6 +536,7 @@ def _result(
     **extra: Any,
 ) -> GraspResult:
     """A :class:`GraspResult` of a pose and its (one-pose) evaluation, checked exactly."""
+    gap = clearance(model, gripper, pose)
     return GraspResult(
         grasp=pose,
         psi=float(ev.psi[0]),
@@ -357,6 +544,7 @@ def _result(
         d_d=float(ev.d_d[0]),
         object_in_gripper=bool(ev.in_gripper[0]),
         collision_free=not collides(model, gripper, pose),
+        clearance_m=gap,
         seconds=seconds,
         **extra,
     )
