@@ -109,3 +109,20 @@ def test_sampled_grasps_feed_adapt_grasp(tmp_path):
     assert r.exit_code == 0, r.output
     record = json.loads(out.read_text())
     assert record["collision_free"] is True
+
+
+def test_a_box_just_wider_than_the_opening_exits_2_with_one_line(tmp_path):
+    # 9.5 cm thick, 5 mm more than the PR2 opens; demonstrated where a centred grasp of a box
+    # that fits would be (TCP 1.05 cm past the near face, the hand 8.25 cm behind the TCP)
+    hand = SE3.from_pos_quat([-0.10 + 0.0105 - 0.0825, 0.0, 0.0], APPROACH_X.as_quat())
+    demos = [corrected_folder(tmp_path / f"d{i}", hand, seed=i) for i in range(2)]
+    out = tmp_path / "grasp.json"
+    mesh = box_mesh(tmp_path, (0.20, 0.095, 0.25))
+    r = invoke("adapt-grasp", *demos, "--mesh", mesh, "-o", out)
+    assert r.exit_code == 2, r.output
+    assert r.stdout == ""
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("demo2robot: error: "), r.stderr
+    assert "does not fit in the gripper" in err[0]
+    assert "Traceback" not in r.stderr
+    assert not out.exists() and list(tmp_path.glob(".grasp.json*")) == []

@@ -191,7 +191,17 @@ def _reference_terms(points, position, quat, gripper, tol, outer_margin, inner_m
     )
     footprint &= np.abs(q[:, 1]) < o
     part = (q[footprint, 1].min(), q[footprint, 1].max()) if footprint.any() else None
-    return inside, min(outer), min(inner), min(room), part
+    return inside, min(outer), min(inner), min(room), part, footprint
+
+
+def _reference_grip(normals, quat, q_y, footprint, band):
+    """How squarely the surface faces each closing finger: the best outward normal among the
+    part's samples within ``band`` of its extreme on either side, the worse side."""
+    ny = normals[footprint] @ Rotation.from_quat(quat).as_matrix()[:, 1]
+    y = q_y[footprint]
+    hi = ny[y >= y.max() - band].max()
+    lo = (-ny[y <= y.min() + band]).max()
+    return min(hi, lo)
 
 
 @settings(max_examples=30, deadline=None)
@@ -204,18 +214,29 @@ def test_kernel_matches_a_plain_numpy_reference(box, offset, quat):
     quat = np.asarray(quat) / np.linalg.norm(quat)
     options = GraspOptions()
     ev = evaluate(position[None], quat[None], box, PR2, demonstrations([-0.1, 0, 0]), options)
-    inside, outer, inner, room, part = _reference_terms(
-        box.points, position, quat, PR2, PR2.finger_thickness, 0.01, options.inner_clearance
+    inside, outer, inner, room, part, footprint = _reference_terms(
+        box.points, position, quat, PR2, PR2.finger_width / 2, 0.01, options.inner_clearance
     )
     assert ev.in_gripper[0] == inside.any()
+    R = Rotation.from_quat(quat).as_matrix()
+    z = ((box.points[inside] - position) @ R)[:, 2]
+    depth = PR2.finger_length / 2 - z.min() if inside.any() else 0.0
+    assert ev.depth[0] == pytest.approx(depth, abs=1e-12)
     if inside.any():
         R = Rotation.from_quat(quat).as_matrix()
         proj = ((box.points[inside] - position) @ R)[:, 1:].mean(axis=0)
         assert ev.d_g[0] == pytest.approx(np.linalg.norm(proj), abs=1e-12)
     if part is None:
-        assert not np.isfinite(ev.part_y[0]).any()
+        assert not np.isfinite(ev.part_y[0]).any() and ev.grip[0] == -1.0
     else:
         assert ev.part_y[0] == pytest.approx(part, abs=1e-12)
+        # the kernel keeps the best normal within a band of the running extreme: between the
+        # best within one band of the final extreme and the best within two
+        q_y = (box.points - position) @ R[:, 1]
+        grips = [
+            _reference_grip(box.normals, quat, q_y, footprint, b * box.spacing) for b in (1, 2)
+        ]
+        assert grips[0] - 1e-12 <= ev.grip[0] <= grips[1] + 1e-12
     R = Rotation.from_quat(quat).as_matrix()
     cap = sample_cap(PR2, options, box)  # samples farther off the gripper do not count
     if box.inside(PR2.boxes()[0] @ R.T + position).any():  # a box wholly inside the solid
@@ -238,6 +259,8 @@ def test_inner_faces_keep_the_small_margin_and_the_rest_the_large_one(box):
     assert ev.room[0] == pytest.approx(0.005, abs=wide.spacing)
     assert ev.room[1] == pytest.approx(0.001, abs=wide.spacing)
     assert ev.inner[0] >= 0 > ev.inner[1] and (ev.outer >= 0).all()
+    # both fingers meet the 8 cm box's faces square on
+    assert ev.grip[0] == pytest.approx(1.0)
     # the fingertips 5 mm before the face of a 20 cm cube: the tips' 1 cm margin is broken
     cube = object_from_mesh(trimesh.creation.box((0.2, 0.2, 0.2)))
     tip = np.array([[-0.10 - 0.005 - PR2.finger_length / 2, 0.0, 0.0]])

@@ -61,7 +61,18 @@ class GraspOptions:
         Penalty when the object is not in the gripper (eq. 10).
     plane_tolerance : float or None
         How far a sample may lie from the gripper plane and count as in the gripper, metres;
-        None: the finger thickness.
+        None: half the finger width, so that the region is the closing region of
+        ``DESIGN.md``, the volume the fingers sweep as they close.
+    friction : float
+        Friction coefficient of the finger pads on the object. Where a closing finger meets
+        the part, the surface must face it within the friction cone, ``atan(friction)`` of the
+        closing axis, or the part slips out: a finger that meets a box's edge at a slant
+        pinches nothing. The default, 0.5, is a rubber pad on cardboard or plastic.
+    min_depth : float
+        How far the part must reach between the fingers, from their tips along the approach,
+        for a pose to hold it, metres (1 cm: about a quarter of a finger's length). The
+        paper's in-gripper test counts a single sample in the closing region; a fingertip
+        grazing an edge passes it and holds nothing.
     grid_step : float
         Spacing of the position grid, metres.
     grid_margin : float
@@ -100,6 +111,8 @@ class GraspOptions:
     beta: float = 10.0
     R: float = 15.0
     plane_tolerance: float | None = None
+    friction: float = 0.5
+    min_depth: float = 0.01
     grid_step: float = 0.02
     grid_margin: float = 0.06
     max_orientations: int = 8
@@ -128,6 +141,8 @@ class GraspOptions:
             "R": self.R,
             "grid_margin": self.grid_margin,
             "inner_clearance": self.inner_clearance,
+            "min_depth": self.min_depth,
+            "friction": self.friction,
             "clearance_margin": 0.0 if self.clearance_margin is None else self.clearance_margin,
         }
         for key, value in nonnegative.items():
@@ -174,6 +189,8 @@ class SampleCells:
     ----------
     points : ndarray, shape (m, 3)
         The samples, in cell order.
+    normals : ndarray, shape (m, 3)
+        Their outward unit normals.
     starts : ndarray, shape (c + 1,)
         Cell ``k`` holds ``points[starts[k]:starts[k + 1]]``.
     origin : ndarray, shape (3,)
@@ -182,6 +199,7 @@ class SampleCells:
     """
 
     points: FloatArray
+    normals: FloatArray
     starts: NDArray[np.int64]
     origin: FloatArray
     cell: float
@@ -189,11 +207,16 @@ class SampleCells:
 
     @classmethod
     def build(
-        cls, points: FloatArray, cell: float = 0.02, max_cells: int = 2_000_000
+        cls,
+        points: FloatArray,
+        normals: FloatArray,
+        cell: float = 0.02,
+        max_cells: int = 2_000_000,
     ) -> SampleCells:
-        """Sort ``points`` (m, 3) into cells of side at least ``cell`` (more where the
-        points' bounding box would need over ``max_cells`` cells)."""
+        """Sort ``points`` (m, 3) and their ``normals`` (m, 3) into cells of side at least
+        ``cell`` (more where the points' bounding box would need over ``max_cells`` cells)."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
         lo = points.min(axis=0) if len(points) else np.zeros(3)
         span = (points.max(axis=0) - lo) if len(points) else np.zeros(3)
         side = max(cell, float(np.prod(span + cell) / max_cells) ** (1 / 3))
@@ -201,30 +224,165 @@ class SampleCells:
         key = _cell_index(points, lo, side, dims)
         order = np.argsort(key, kind="stable")
         starts = np.searchsorted(key[order], np.arange(int(np.prod(dims)) + 1))
-        return cls(np.ascontiguousarray(points[order]), starts.astype(np.int64), lo, side, dims)
+        return cls(
+            np.ascontiguousarray(points[order]),
+            np.ascontiguousarray(normals[order]),
+            starts.astype(np.int64),
+            lo,
+            side,
+            dims,
+        )
+
+
+@njit(cache=True)
+def _one_pose(
+    k, out, points, normals, starts, origin, cell, dims, R, t, centres, halves, params, box
+):
+    """The terms of :func:`_pose_terms` for pose ``k``, into ``out[k]``; ``params`` as
+    :func:`_pose_terms` takes them, ``box`` the rows of :func:`_gripper_box`."""
+    half_open, half_length, half_width, plane_tol = params[0], params[1], params[2], params[3]
+    margin_outer, margin_inner, cap, soft = params[4], params[5], params[6], params[7]
+    band = params[8]
+    box_lo, box_hi, grown_c, grown_h = box[0], box[1], box[2], box[3]
+    outer_y = half_open + 2.0 * halves[0, 1]
+    sy = 0.0
+    sz = 0.0
+    sw = 0.0
+    outer = cap - margin_outer
+    inner = cap - margin_outer
+    room = cap
+    y_lo = np.inf
+    y_hi = -np.inf
+    face_lo = -1.0
+    face_hi = -1.0
+    depth = 0.0
+    # the cells that the grown box's bounding box, in the object frame, overlaps
+    lo_i = np.empty(3, dtype=np.int64)
+    hi_i = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        c = t[k, a] + R[k, a, 0] * grown_c[0] + R[k, a, 1] * grown_c[1]
+        c += R[k, a, 2] * grown_c[2]
+        h = abs(R[k, a, 0]) * grown_h[0] + abs(R[k, a, 1]) * grown_h[1]
+        h += abs(R[k, a, 2]) * grown_h[2]
+        lo_i[a] = max(int((c - h - origin[a]) // cell), 0)
+        hi_i[a] = min(int((c + h - origin[a]) // cell) + 1, dims[a])
+    for a in range(lo_i[0], hi_i[0]):
+        for b in range(lo_i[1], hi_i[1]):
+            if lo_i[2] >= hi_i[2]:
+                continue
+            base = (a * dims[1] + b) * dims[2]
+            for i in range(starts[base + lo_i[2]], starts[base + hi_i[2]]):
+                d0 = points[i, 0] - t[k, 0]
+                d1 = points[i, 1] - t[k, 1]
+                d2 = points[i, 2] - t[k, 2]
+                # q = R' (p - t)
+                x = R[k, 0, 0] * d0 + R[k, 1, 0] * d1 + R[k, 2, 0] * d2
+                if x < box_lo[0] or x > box_hi[0]:
+                    continue
+                y = R[k, 0, 1] * d0 + R[k, 1, 1] * d1 + R[k, 2, 1] * d2
+                if y < box_lo[1] or y > box_hi[1]:
+                    continue
+                z = R[k, 0, 2] * d0 + R[k, 1, 2] * d1 + R[k, 2, 2] * d2
+                if z < box_lo[2] or z > box_hi[2]:
+                    continue
+                if abs(y) < half_open and abs(z) <= half_length and abs(x) <= plane_tol:
+                    depth = max(depth, half_length - z)
+                wi = _ramp(half_open - abs(y), soft)
+                if wi > 0.0:
+                    wi *= _ramp(half_length - abs(z), soft) * _ramp(plane_tol - abs(x), soft)
+                    sw += wi
+                    sy += wi * y
+                    sz += wi * z
+                if abs(x) <= half_width and abs(z) <= half_length and abs(y) < outer_y:
+                    # the surface a closing finger meets first, and how squarely it faces the
+                    # finger: the best of the samples within ``band`` (about; up to twice
+                    # that) of the part's extreme on each side
+                    ny = R[k, 0, 1] * normals[i, 0] + R[k, 1, 1] * normals[i, 1]
+                    ny += R[k, 2, 1] * normals[i, 2]
+                    if y > y_hi + band:
+                        face_hi = ny
+                    elif y > y_hi - band:
+                        face_hi = max(face_hi, ny)
+                    if y < y_lo - band:
+                        face_lo = -ny
+                    elif y < y_lo + band:
+                        face_lo = max(face_lo, -ny)
+                    y_lo = min(y_lo, y)
+                    y_hi = max(y_hi, y)
+                for g in range(centres.shape[0]):
+                    ex = abs(x - centres[g, 0]) - halves[g, 0] - margin_outer
+                    dy = y - centres[g, 1]
+                    ey = abs(dy) - halves[g, 1]
+                    ez = abs(z - centres[g, 2]) - halves[g, 2] - margin_outer
+                    if g < 2 and dy * centres[g, 1] < 0.0:  # a finger, from its inner side
+                        inner = min(inner, max(max(ex, ez), ey - margin_inner))
+                        if ex < 0.0 and ez < 0.0:
+                            room = min(room, ey)
+                    else:
+                        outer = min(outer, max(max(ex, ez), ey - margin_outer))
+    out[k, 0] = sw
+    out[k, 1] = sy / sw if sw > 0.0 else 0.0
+    out[k, 2] = sz / sw if sw > 0.0 else 0.0
+    out[k, 3] = outer
+    out[k, 4] = inner
+    out[k, 5] = room
+    out[k, 6] = y_lo
+    out[k, 7] = y_hi
+    out[k, 8] = depth
+    out[k, 9] = min(face_lo, face_hi)
+
+
+@njit(cache=True)
+def _gripper_box(centres, halves, cap):
+    """The open gripper's bounding box in the TCP frame grown by ``cap``, as rows: its lower
+    and upper corner, its centre and its half extents (4, 3)."""
+    box = np.empty((4, 3))
+    for a in range(3):
+        box[0, a] = np.min(centres[:, a] - halves[:, a]) - cap
+        box[1, a] = np.max(centres[:, a] + halves[:, a]) + cap
+        box[2, a] = 0.5 * (box[0, a] + box[1, a])
+        box[3, a] = 0.5 * (box[1, a] - box[0, a])
+    return box
 
 
 @njit(cache=True, parallel=True)
+def _terms_parallel(points, normals, starts, origin, cell, dims, R, t, centres, halves, params):
+    """:func:`_pose_terms` over the poses on all threads."""
+    out = np.empty((R.shape[0], 10))
+    box = _gripper_box(centres, halves, params[6])
+    cloud = (points, normals, starts, origin, cell, dims)
+    for k in prange(R.shape[0]):
+        _one_pose(k, out, *cloud, R, t, centres, halves, params, box)
+    return out
+
+
+@njit(cache=True)
+def _terms_serial(points, normals, starts, origin, cell, dims, R, t, centres, halves, params):
+    """:func:`_pose_terms` over the poses on one thread: a parallel region for a pose or two
+    waits on threads that have nothing to do, seconds on a busy machine."""
+    out = np.empty((R.shape[0], 10))
+    box = _gripper_box(centres, halves, params[6])
+    cloud = (points, normals, starts, origin, cell, dims)
+    for k in range(R.shape[0]):
+        _one_pose(k, out, *cloud, R, t, centres, halves, params, box)
+    return out
+
+
+#: batches smaller than this are evaluated on one thread
+_PARALLEL_FROM = 8
+
+
 def _pose_terms(
-    points,
-    starts,
-    origin,
-    cell,
-    dims,
-    R,
-    t,
-    half_open,
-    half_length,
-    half_width,
-    plane_tol,
-    centres,
-    halves,
-    margin_outer,
-    margin_inner,
-    cap,
-    soft,
-):
-    """Per pose ``k`` (rotation ``R[k]``, TCP ``t[k]``), from the samples within ``reach``:
+    cells: SampleCells,
+    R: FloatArray,
+    t: FloatArray,
+    centres: FloatArray,
+    halves: FloatArray,
+    params: FloatArray,
+) -> FloatArray:
+    """Per pose ``k`` (rotation ``R[k]``, TCP ``t[k]``), shape (m, 10), with ``params`` =
+    ``[half_open, half_length, half_width, plane_tol, margin_outer, margin_inner, cap, soft,
+    band]``:
 
     0. the weight of the samples in the gripper (their number when ``soft`` is 0, else each
        weighted by ramps of width ``soft`` across the region's faces);
@@ -239,7 +397,13 @@ def _pose_terms(
        the pose keeps;
     6, 7. the lowest and highest y of the samples in the fingers' footprint (``|x| <=
        half_width``, ``|z| <= half_length``) between their outer faces: where the part that the
-       fingers would close on lies.
+       fingers would close on lies;
+    8. ``depth``: how far the part reaches into the closing region from the fingertips, the
+       largest ``half_length - z`` of a sample in it (0 where none is);
+    9. ``grip``: how squarely the surface faces each finger where the closing finger meets the
+       part (at 6 and 7): the cosine between the surface's outward normal and the direction
+       the finger closes from, the best of the samples within ``band`` of the part's extreme,
+       the worse of the two fingers (-1 where there is no part).
 
     A pose keeps its margins where ``outer`` and ``inner`` are not negative. Only samples within
     ``cap`` of the gripper's bounding box count: slacks are capped at ``cap - margin_outer``,
@@ -247,88 +411,9 @@ def _pose_terms(
     looks only at the cells (sides ``cell``) that the grown box's bounding box in the object
     frame overlaps.
     """
-    m = R.shape[0]
-    out = np.empty((m, 8))
-    outer_y = half_open + 2.0 * halves[0, 1]
-    # the gripper's bounding box, grown by how far a sample can matter (``cap``, beyond
-    # which the slacks are capped): samples outside it are skipped after their transform
-    box_lo = np.empty(3)
-    box_hi = np.empty(3)
-    for a in range(3):
-        box_lo[a] = np.min(centres[:, a] - halves[:, a]) - cap
-        box_hi[a] = np.max(centres[:, a] + halves[:, a]) + cap
-    grown_c = np.empty(3)
-    grown_h = np.empty(3)
-    for a in range(3):
-        grown_c[a] = 0.5 * (box_lo[a] + box_hi[a])
-        grown_h[a] = 0.5 * (box_hi[a] - box_lo[a])
-    for k in prange(m):
-        sy = 0.0
-        sz = 0.0
-        sw = 0.0
-        outer = cap - margin_outer
-        inner = cap - margin_outer
-        room = cap
-        y_lo = np.inf
-        y_hi = -np.inf
-        # the cells that the grown box's bounding box, in the object frame, overlaps
-        lo_i = np.empty(3, dtype=np.int64)
-        hi_i = np.empty(3, dtype=np.int64)
-        for a in range(3):
-            c = t[k, a] + R[k, a, 0] * grown_c[0] + R[k, a, 1] * grown_c[1]
-            c += R[k, a, 2] * grown_c[2]
-            h = abs(R[k, a, 0]) * grown_h[0] + abs(R[k, a, 1]) * grown_h[1]
-            h += abs(R[k, a, 2]) * grown_h[2]
-            lo_i[a] = max(int((c - h - origin[a]) // cell), 0)
-            hi_i[a] = min(int((c + h - origin[a]) // cell) + 1, dims[a])
-        for a in range(lo_i[0], hi_i[0]):
-            for b in range(lo_i[1], hi_i[1]):
-                if lo_i[2] >= hi_i[2]:
-                    continue
-                base = (a * dims[1] + b) * dims[2]
-                for i in range(starts[base + lo_i[2]], starts[base + hi_i[2]]):
-                    d0 = points[i, 0] - t[k, 0]
-                    d1 = points[i, 1] - t[k, 1]
-                    d2 = points[i, 2] - t[k, 2]
-                    # q = R' (p - t)
-                    x = R[k, 0, 0] * d0 + R[k, 1, 0] * d1 + R[k, 2, 0] * d2
-                    if x < box_lo[0] or x > box_hi[0]:
-                        continue
-                    y = R[k, 0, 1] * d0 + R[k, 1, 1] * d1 + R[k, 2, 1] * d2
-                    if y < box_lo[1] or y > box_hi[1]:
-                        continue
-                    z = R[k, 0, 2] * d0 + R[k, 1, 2] * d1 + R[k, 2, 2] * d2
-                    if z < box_lo[2] or z > box_hi[2]:
-                        continue
-                    wi = _ramp(half_open - abs(y), soft)
-                    if wi > 0.0:
-                        wi *= _ramp(half_length - abs(z), soft) * _ramp(plane_tol - abs(x), soft)
-                        sw += wi
-                        sy += wi * y
-                        sz += wi * z
-                    if abs(x) <= half_width and abs(z) <= half_length and abs(y) < outer_y:
-                        y_lo = min(y_lo, y)
-                        y_hi = max(y_hi, y)
-                    for g in range(centres.shape[0]):
-                        ex = abs(x - centres[g, 0]) - halves[g, 0] - margin_outer
-                        dy = y - centres[g, 1]
-                        ey = abs(dy) - halves[g, 1]
-                        ez = abs(z - centres[g, 2]) - halves[g, 2] - margin_outer
-                        if g < 2 and dy * centres[g, 1] < 0.0:  # a finger, from its inner side
-                            inner = min(inner, max(max(ex, ez), ey - margin_inner))
-                            if ex < 0.0 and ez < 0.0:
-                                room = min(room, ey)
-                        else:
-                            outer = min(outer, max(max(ex, ez), ey - margin_outer))
-        out[k, 0] = sw
-        out[k, 1] = sy / sw if sw > 0.0 else 0.0
-        out[k, 2] = sz / sw if sw > 0.0 else 0.0
-        out[k, 3] = outer
-        out[k, 4] = inner
-        out[k, 5] = room
-        out[k, 6] = y_lo
-        out[k, 7] = y_hi
-    return out
+    kernel = _terms_parallel if len(R) >= _PARALLEL_FROM else _terms_serial
+    args = (cells.points, cells.normals, cells.starts, cells.origin, cells.cell, cells.dims, R, t)
+    return np.asarray(kernel(*args, centres, halves, np.asarray(params, dtype=np.float64)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -349,6 +434,13 @@ class Evaluation:
     room : ndarray
         The smallest gap between a finger's inner face and the surface in front of it: the
         largest inner margin the pose could keep.
+    depth : ndarray
+        How far the part reaches between the fingers from their tips (0 where nothing is in
+        the closing region).
+    grip : ndarray
+        Where each closing finger meets the part, the cosine between the surface's outward
+        normal and the direction the finger comes from (1: square on), the worse of the two
+        fingers; -1 where nothing is between the fingers.
     part_y : ndarray, shape (m, 2)
         The lowest and highest y (TCP frame) of the surface in the fingers' footprint between
         their outer faces (``inf``, ``-inf`` where there is none): the part they close on.
@@ -361,6 +453,8 @@ class Evaluation:
     outer: FloatArray
     inner: FloatArray
     room: FloatArray
+    depth: FloatArray
+    grip: FloatArray
     part_y: FloatArray
 
     @property
@@ -460,26 +554,19 @@ def evaluate(
     tol = plane_tolerance(options, gripper)
     margin_outer, margin_inner = margins(options, model)
     if cells is None:
-        cells = SampleCells.build(model.points)
-    terms = _pose_terms(
-        cells.points,
-        cells.starts,
-        cells.origin,
-        cells.cell,
-        cells.dims,
-        R,
-        position,
+        cells = SampleCells.build(model.points, model.normals)
+    params = [
         gripper.max_opening / 2,
         gripper.finger_length / 2,
         gripper.finger_width / 2,
         tol,
-        centres,
-        halves,
         margin_outer,
         margin_inner,
         sample_cap(gripper, options, model),
         soft,
-    )
+        model.spacing,
+    ]
+    terms = _pose_terms(cells, R, position, centres, halves, np.array(params))
     weight, mean_y, mean_z, outer = terms[:, 0], terms[:, 1], terms[:, 2], terms[:, 3]
     in_gripper = weight > 0
     # a gripper wholly inside a solid touches no surface: its boxes' centres tell
@@ -508,13 +595,17 @@ def evaluate(
         outer,
         terms[:, 4].copy(),
         terms[:, 5].copy(),
+        terms[:, 8].copy(),
+        terms[:, 9].copy(),
         terms[:, 6:8].copy(),
     )
 
 
 def plane_tolerance(options: GraspOptions, gripper: GripperSpec) -> float:
     """How far from the gripper plane a sample counts as in the gripper, metres."""
-    return gripper.finger_thickness if options.plane_tolerance is None else options.plane_tolerance
+    if options.plane_tolerance is None:
+        return gripper.finger_width / 2
+    return options.plane_tolerance
 
 
 #: how far beyond the outer margin a sample still counts towards a pose's slacks, metres

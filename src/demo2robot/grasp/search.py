@@ -9,18 +9,22 @@
    (:func:`demo2robot.grasp.quality.evaluate`), and every pose that has the object between its
    fingers is also evaluated centred on the part it closes on, as a parallel gripper centres it
    when it closes (a 2 cm grid alone seldom fits a part that leaves millimetres of room).
-2. Where no pose holds the object and keeps its margins, the grid's orientations grow by the
-   quarter and half turns of the demonstrated mean frame about its own axes: a hand marker sits
-   on the back of the hand at any angle against the gripper's axes. Where still none does, the
-   inner margin shrinks to half the room the part leaves between the fingers, and last the
-   margins go: a collision-free pose is taken where no pose keeps them.
+2. Where no pose holds the object and keeps its margins, the grid's orientations grow by turns
+   of the demonstrated mean frame about its own axes, 30 degrees more at a time up to a half
+   turn, until one does: a hand marker sits on the back of the hand at any angle against the
+   gripper's axes, and the closest turn that holds the object costs the least in d_d (eq. 7).
+   Where still none does, the inner margin shrinks to half the room the part leaves between
+   the fingers, and last the outer margin to a sample spacing: a collision-free pose is taken
+   where no pose keeps the margins. "Holds the object" means the paper's in-gripper test, the
+   part reaching ``min_depth`` between the fingers, and the surface facing each closing finger
+   within the pads' friction cone (:func:`holds`).
 3. The ``starts`` best of those poses that are collision free exactly are refined by SLSQP
    within ``±position_bound`` and ``±quaternion_bound`` per quaternion component, subject to a
    unit quaternion and the clearances. Gradients are central differences, all of one gradient
    evaluated as one batch.
-4. The best refined pose that is collision free (exactly, against the whole mesh) and holds
-   the object wins; a start that refinement could not improve stays a candidate, so the result
-   is never worse than the grid.
+4. The best refined pose that is collision free (exactly, against the whole mesh), keeps the
+   margins and holds the object wins; a start that refinement could not improve stays a
+   candidate, so the result is never worse than the grid.
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ from demo2robot.grasp.quality import (
     collides,
     evaluate,
     margins,
+    sample_cap,
 )
 from demo2robot.io.outputs import grasp_record
 from demo2robot.se3 import SE3
@@ -151,16 +156,18 @@ def grid_orientations(demonstrated: SE3, count: int) -> FloatArray:
     return np.array(chosen)
 
 
-def quarter_turns(quat_xyzw: FloatArray) -> FloatArray:
-    """The quarter and half turns of the frame ``quat_xyzw`` (4,) about its own x, y and z
-    axes: 9 unit quaternions (9, 4)."""
-    turns = [
-        Rotation.from_rotvec(angle * np.eye(3)[axis])
-        for axis in range(3)
-        for angle in (np.pi / 2, np.pi, -np.pi / 2)
-    ]
+#: the angles by which the demonstrated frame is turned about its own axes, in this order,
+#: where no demonstrated orientation holds the object, degrees
+TURNS_DEG = (30, 60, 90, 120, 150, 180)
+
+
+def turned(quat_xyzw: FloatArray, degrees: float) -> FloatArray:
+    """The frame ``quat_xyzw`` (4,) turned by ``±degrees`` about each of its own x, y and z
+    axes: unit quaternions (6, 4), or (3, 4) for a half turn."""
+    signs = (1.0,) if abs(abs(degrees) - 180.0) < 1e-9 else (1.0, -1.0)
     base = Rotation.from_quat(quat_xyzw)
-    return np.array([(base * turn).as_quat(canonical=True) for turn in turns])
+    rotvecs = [sign * np.deg2rad(degrees) * np.eye(3)[axis] for axis in range(3) for sign in signs]
+    return np.asarray((base * Rotation.from_rotvec(rotvecs)).as_quat(canonical=True))
 
 
 def grid_positions(anchors: FloatArray, step: float, margin: float) -> FloatArray:
@@ -206,7 +213,14 @@ _EV_FIELDS = dataclasses.fields(Evaluation)
 
 
 class _Search:
-    """The grid stage of :func:`adapt_grasp`: which poses, evaluated on which samples."""
+    """The grid stage of :func:`adapt_grasp`: which poses, evaluated on which samples.
+
+    ``model`` is the part of the object within the search's reach (:meth:`ObjectModel.region`
+    of a box around the demonstrations, grown by how far the grid, the centring, the
+    refinement and the gripper reach): samples at the model's spacing there, however large
+    the object, and an exact collision check equal to the whole mesh's for every pose the
+    search looks at. ``whole`` is the object.
+    """
 
     def __init__(
         self,
@@ -216,12 +230,19 @@ class _Search:
         options: GraspOptions,
         candidates: SE3 | None,
     ):
-        self.demonstrated, self.model, self.gripper = demonstrated, model, gripper
+        self.demonstrated, self.whole, self.gripper = demonstrated, model, gripper
         self.options, self.candidates = options, candidates
         self.flange_tcp = gripper.tcp_in_flange if gripper.tcp_in_flange is not None else None
         anchors = np.unique(np.round(demonstrated.translation / _ANCHOR_RESOLUTION), axis=0)
         self.hands = anchors * _ANCHOR_RESOLUTION
-        self.cells = SampleCells.build(model.points)
+        flange = (
+            0.0 if self.flange_tcp is None else float(np.linalg.norm(self.flange_tcp.translation))
+        )
+        span = flange + options.grid_margin + options.position_bound
+        span += gripper.max_opening / 2 + gripper.finger_thickness  # the centring
+        span += gripper.reach + sample_cap(gripper, options, model) * np.sqrt(3) + model.spacing
+        self.model = model.region(self.hands.min(axis=0) - span, self.hands.max(axis=0) + span)
+        self.cells = SampleCells.build(self.model.points, self.model.normals)
         # farther than this from the surface, nothing can be between the fingers
         self.holding_reach = float(
             np.linalg.norm(
@@ -267,24 +288,35 @@ class _Search:
         return _Candidates.join([plain, self.centred(plain, options)])
 
     def centred(self, grid: _Candidates, options: GraspOptions) -> _Candidates:
-        """The poses of ``grid`` that hold the object, moved along their closing axis to the
-        middle of the part between their fingers."""
+        """The poses of ``grid`` that hold the object and keep their outer margins, moved
+        along their closing axis to the middle of the part between their fingers (a move
+        along that axis seldom mends a palm or a fingertip in the object)."""
         part = grid.ev.part_y
         found = np.isfinite(part).all(axis=1)
         shift = np.zeros(len(part))
         shift[found] = 0.5 * (part[found, 0] + part[found, 1])
-        move = grid.ev.in_gripper & (np.abs(shift) > _CENTRING_MIN)
+        move = grid.ev.in_gripper & (grid.ev.outer >= 0) & (np.abs(shift) > _CENTRING_MIN)
         P, Q = grid.P[move], grid.Q[move]
         y_axis = Rotation.from_quat(Q).apply([0.0, 1.0, 0.0]) if len(Q) else np.zeros((0, 3))
         P = P + shift[move, None] * y_axis
         return _Candidates(P, Q, self.evaluate(P, Q, options))
 
 
-def _feasible(ev: Evaluation, inner_margin: float | None = None) -> NDArray[np.bool_]:
-    """Poses that hold the object and keep their margins (the inner one ``inner_margin``
-    where given, read from the room the pose leaves)."""
+def holds(ev: Evaluation, options: GraspOptions) -> NDArray[np.bool_]:
+    """Poses that hold the object: the paper's in-gripper test, the part at least
+    ``min_depth`` between the fingers, and the surface facing both closing fingers within the
+    friction cone."""
+    cone = 1.0 / np.sqrt(1.0 + options.friction**2)  # cos(atan(friction))
+    return np.asarray(ev.in_gripper & (ev.depth >= options.min_depth) & (ev.grip >= cone))
+
+
+def _feasible(
+    ev: Evaluation, options: GraspOptions, inner_margin: float | None = None
+) -> NDArray[np.bool_]:
+    """Poses that hold the object (:func:`holds`) and keep their margins (the inner one
+    ``inner_margin`` where given, read from the room the pose leaves)."""
     inner_ok = ev.inner >= 0 if inner_margin is None else ev.room >= inner_margin
-    return np.asarray(ev.in_gripper & (ev.outer >= 0) & inner_ok)
+    return np.asarray(holds(ev, options) & (ev.outer >= 0) & inner_ok)
 
 
 class _Refinement:
@@ -329,17 +361,26 @@ class _Refinement:
         if self._at is None or not np.array_equal(x, self._at):
             self._at, self._value = x.copy(), self._eval(x[None])
             psi = float(self._value.psi[0])
-            if self._value.clearance[0] >= 0 and (self.best is None or psi < self.best[0]):
+            if self.constraints(self._value)[:, 0].min() >= 0 and (
+                self.best is None or psi < self.best[0]
+            ):
                 self.best = (psi, x.copy())
         assert self._value is not None
         return self._value
+
+    def constraints(self, ev: Evaluation) -> FloatArray:
+        """The inequality constraints at each pose of ``ev``, shape (4, m): the outer and the
+        inner slack, how much deeper than ``min_depth`` the part is between the fingers, and
+        how far inside the friction cone the surface faces the fingers."""
+        cone = 1.0 / np.sqrt(1.0 + self.options.friction**2)
+        return np.stack([ev.outer, ev.inner, ev.depth - self.options.min_depth, ev.grip - cone])
 
     def gradients(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         if self._x is None or not np.array_equal(x, self._x):
             steps = np.diag(_FD_STEP)
             batch = self._eval(np.concatenate([x + steps, x - steps]))
             g_psi = (batch.psi[:7] - batch.psi[7:]) / (2 * _FD_STEP)
-            slack = np.stack([batch.outer, batch.inner])
+            slack = self.constraints(batch)
             g_cl = (slack[:, :7] - slack[:, 7:]) / (2 * _FD_STEP)
             self._x, self._jac = x.copy(), (g_psi, g_cl)
         assert self._jac is not None
@@ -353,8 +394,7 @@ class _Refinement:
         bounds += [(max(v - qb, -1.0), min(v + qb, 1.0)) for v in x0[3:]]
 
         def slack(x: FloatArray) -> FloatArray:
-            ev = self.value(x)
-            return np.array([ev.outer[0], ev.inner[0]])
+            return self.constraints(self.value(x))[:, 0]
 
         constraints: Any = [
             {
@@ -384,31 +424,32 @@ class _Refinement:
 
 def _grid_stage(search: _Search) -> tuple[_Candidates, NDArray[np.bool_], GraspOptions]:
     """The grid poses, which of them may start a refinement, and the options (margins) they
-    keep: the demonstrated orientations first, then their quarter and half turns, then less
-    inner room, then no margins; see the module's description."""
+    keep: the demonstrated orientations first, then their turns, then less inner room, then
+    smaller margins; see the module's description."""
     opt, demonstrated = search.options, search.demonstrated
     flange_q = grid_orientations(demonstrated, opt.max_orientations)
     grid = search.grid(flange_q, opt)
-    ok = _feasible(grid.ev)
+    ok = _feasible(grid.ev, opt)
     if ok.any():
         return grid, ok, opt
-    log.info("grasp adaption: no demonstrated orientation holds the object, turning them")
-    grid = _Candidates.join([grid, search.grid(quarter_turns(flange_q[0]), opt)])
-    ok = _feasible(grid.ev)
-    if ok.any():
-        return grid, ok, opt
+    for degrees in TURNS_DEG:
+        log.info("grasp adaption: no orientation held the object, turning by %d degrees", degrees)
+        grid = _Candidates.join([grid, search.grid(turned(flange_q[0], degrees), opt)])
+        ok = _feasible(grid.ev, opt)
+        if ok.any():
+            return grid, ok, opt
     ev = grid.ev
-    holding = ev.in_gripper & (ev.outer >= 0) & (ev.room > 0)
+    holding = holds(ev, opt) & (ev.outer >= 0) & (ev.room > 0)
     if holding.any():
         inner = min(opt.inner_clearance, 0.5 * float(ev.room[holding].max()))
         log.info("grasp adaption: the part leaves %.1f mm between the fingers", 1e3 * inner)
-        return grid, _feasible(ev, inner), dataclasses.replace(opt, inner_clearance=inner)
+        return grid, _feasible(ev, opt, inner), dataclasses.replace(opt, inner_clearance=inner)
     # last, the outer margin shrinks to what the samples can resolve, a sample spacing
     spacing = search.model.spacing
     bare = dataclasses.replace(opt, clearance_margin=min(margins(opt, search.model)[0], spacing))
     grid = _Candidates(grid.P, grid.Q, search.evaluate(grid.P, grid.Q, bare))
     ev = grid.ev
-    holding = ev.in_gripper & (ev.outer >= 0) & (ev.room > 0)
+    holding = holds(ev, opt) & (ev.outer >= 0) & (ev.room > 0)
     if not holding.any():
         return grid, holding, bare
     inner = min(opt.inner_clearance, 0.5 * float(ev.room[holding].max()))
@@ -417,7 +458,7 @@ def _grid_stage(search: _Search) -> tuple[_Candidates, NDArray[np.bool_], GraspO
         1e3 * spacing,
         1e3 * inner,
     )
-    return grid, _feasible(ev, inner), dataclasses.replace(bare, inner_clearance=inner)
+    return grid, _feasible(ev, opt, inner), dataclasses.replace(bare, inner_clearance=inner)
 
 
 def adapt_grasp(
@@ -465,9 +506,10 @@ def adapt_grasp(
         )
     order = np.flatnonzero(ok)[np.argsort(grid.ev.psi[ok], kind="stable")]
     starts: list[FloatArray] = []
+    local = search.model
     for i in order:
         x = np.concatenate([grid.P[i], grid.Q[i]])
-        if not collides(model, gripper, _pose(x)):
+        if not collides(local, gripper, _pose(x)):
             starts.append(x)
             if len(starts) == opt.starts:
                 break
@@ -483,21 +525,23 @@ def adapt_grasp(
             x = np.concatenate([x[:3], x[3:] / np.linalg.norm(x[3:])])
             ev = refine.exact(x)
             psi = float(ev.psi[0])
-            holds = bool(ev.in_gripper[0]) and float(ev.clearance[0]) >= -_SLACK_TOLERANCE
-            if psi < best_psi and holds and not collides(model, gripper, _pose(x)):
+            keeps = bool(ev.in_gripper[0]) and refine.constraints(ev).min() >= -_SLACK_TOLERANCE
+            if psi < best_psi and keeps and not collides(local, gripper, _pose(x)):
                 best_x, best_psi = x, psi
-    t_end = time.perf_counter()
+    # the answer checked exactly against the whole mesh
     result = _result(
         _pose(best_x),
         refine.exact(best_x),
         model,
         gripper,
-        t_end - t0,
-        timings={"grid": t_grid - t0, "refine": t_end - t_grid},
+        0.0,
         grid_poses=len(grid.P),
         starts=SE3.from_pos_quat(np.array(starts)[:, :3], np.array(starts)[:, 3:]),
         margins=margins(kept, model),
     )
+    t_end = time.perf_counter()
+    timings = {"grid": t_grid - t0, "refine": t_end - t_grid}
+    result = dataclasses.replace(result, seconds=t_end - t0, timings=timings)
     log.info(
         "grasp adaption: %d grid poses, %d starts, psi %.4g (d_g %.4g, d_d %.4g), "
         "clearance %.1f mm, %.3f s",
