@@ -11,20 +11,15 @@ import json
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import numpy as np
 import typer
 
-from demo2robot.correct import CorrectOptions, RobustOptions
 from demo2robot.errors import InputError
-from demo2robot.pipeline import (
-    CorrectedDemonstration,
-    PipelineOptions,
-    correct_files,
-    write_outputs,
-)
-from demo2robot.segment import SegmentOptions
+
+if TYPE_CHECKING:  # each command imports the steps it runs, and nothing else
+    from demo2robot.pipeline import CorrectedDemonstration, PipelineOptions
 
 app = typer.Typer(
     help="Robot learning of manipulation actions from observed human demonstrations.",
@@ -116,6 +111,10 @@ def _options(
     object_sigma: tuple[float, float],
     kernel: str = "huber",
 ) -> PipelineOptions:
+    from demo2robot.correct import CorrectOptions, RobustOptions
+    from demo2robot.pipeline import PipelineOptions
+    from demo2robot.segment import SegmentOptions
+
     checks = [("--delta-p", delta_p), *(("--hand-sigma", v) for v in hand_sigma)]
     checks += [("--object-sigma", v) for v in object_sigma]
     for name, value in checks:
@@ -170,6 +169,8 @@ def correct_cmd(
     Writes OUT/hand.tum, OUT/object.tum (one timeline), OUT/segments.csv and OUT/grasp.json,
     all or nothing.
     """
+    from demo2robot.pipeline import correct_files, write_outputs
+
     opts = _options(delta_p, hand_sigma, object_sigma, kernel)
     demo = correct_files(hand, obj, opts)
     writers = [functools.partial(_write_figure, demo, opts.segment.delta_p, None)] if figure else []
@@ -215,6 +216,8 @@ def demo_cmd(
     """
     from demo2robot.evaluation import compare_to_truth, read_truth
     from demo2robot.example import ExampleRun, example_folder, learn_example
+    from demo2robot.pipeline import correct_files, write_outputs
+    from demo2robot.segment import SegmentOptions
 
     src = folder or example_folder()
     demo = correct_files(src / "hand.tum", src / "object.tum")
@@ -306,9 +309,14 @@ def adapt_grasp_cmd(
     object_in_gripper, collision_free and seconds. Exit 2 if no collision-free grasp holding
     the object lies near the demonstrations.
     """
-    from demo2robot.grasp import GraspOptions, adapt_grasp, load_gripper, load_object
+    from demo2robot.grasp import (
+        GraspOptions,
+        adapt_grasp,
+        load_demonstrated_grasps,
+        load_gripper,
+        load_object,
+    )
     from demo2robot.io.outputs import atomic_files, read_grasps_json, write_grasp_json
-    from demo2robot.pipeline import load_demonstrated_grasps
 
     try:
         options = GraspOptions(w=w, beta=beta, grid_step=grid_step)

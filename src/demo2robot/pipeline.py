@@ -18,7 +18,7 @@ from demo2robot.align import match
 from demo2robot.correct import CorrectionResult, CorrectOptions, correct
 from demo2robot.correct.problem import mean_pose
 from demo2robot.errors import InputError
-from demo2robot.io import read_corrected, read_trajectory
+from demo2robot.io import read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
 from demo2robot.motion import MotionModel, MotionOptions, fit_motion_model, object_frame
 from demo2robot.outliers import ScreenOptions, screen
@@ -154,29 +154,6 @@ def write_outputs(
             writer(tmp)
     log.info("wrote %s", out)
     return out
-
-
-def load_demonstrated_grasps(folders: Sequence[str | Path]) -> SE3:
-    """``X_G`` (eq. 4) of several corrected demonstrations of one object: ``T_object_hand``
-    at every manipulation frame of the outputs of ``demo2robot correct`` in ``folders``.
-
-    Raises
-    ------
-    InputError
-        If a folder is not such an output or has no manipulation frame.
-    """
-    from demo2robot.grasp import demonstrated_grasps
-
-    parts = []
-    for folder in folders:
-        hand, obj, labels = read_corrected(folder)
-        grasps = demonstrated_grasps(hand, obj, labels)
-        if len(grasps) == 0:
-            raise InputError("no manipulation frame in segments.csv", Path(folder) / "segments.csv")
-        parts.append(grasps)
-    if not parts:
-        raise InputError("no demonstration folder given")
-    return SE3.concatenate(parts)
 
 
 def demonstration_folders(folders: Sequence[str | Path]) -> list[Path]:

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from demo2robot.errors import InputError
 from demo2robot.smoothing import savgol
@@ -202,6 +201,8 @@ def _refine(
         # differences of the fit
         tt, vv, w = t[sel] - ta, speed[sel], seen[sel].astype(np.float64)
         x0 = np.array([vv.max(), -0.1, tb - ta + 0.2])
+        from scipy.optimize import least_squares  # heavy to import: only where it fits
+
         fit = least_squares(
             _min_jerk_residual,
             x0,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import savgol_filter
 
 from demo2robot.trajectory import Trajectory
 
@@ -52,6 +51,8 @@ def savgol(
     order = min(polyorder, wl - 1)
     cols = range(values.shape[1])
     on_grid = np.stack([np.interp(grid, timestamps, values[:, k]) for k in cols], axis=1)
+    from scipy.signal import savgol_filter  # 0.4 s to import: only where a command filters
+
     out = savgol_filter(on_grid, wl, order, deriv=deriv, delta=step, axis=0, mode="interp")
     return np.stack([np.interp(timestamps, grid, out[:, k]) for k in cols], axis=1)
 

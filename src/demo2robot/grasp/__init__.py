@@ -9,6 +9,7 @@ from demo2robot.grasp.quality import (
     collides,
     demonstrated_grasps,
     evaluate,
+    load_demonstrated_grasps,
 )
 from demo2robot.grasp.search import GraspResult, InfeasibleGrasp, adapt_grasp, score_grasp
 
@@ -24,6 +25,7 @@ __all__ = [
     "collides",
     "demonstrated_grasps",
     "evaluate",
+    "load_demonstrated_grasps",
     "load_gripper",
     "load_object",
     "object_from_mesh",

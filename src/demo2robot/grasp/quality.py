@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import fcl
 import numpy as np
@@ -38,8 +39,10 @@ from numba import njit, prange
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from demo2robot.errors import InputError
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.grasp.objects import ObjectModel
+from demo2robot.io.tum import read_corrected
 from demo2robot.se3 import SE3
 from demo2robot.segment import MANIPULATION
 from demo2robot.trajectory import Trajectory
@@ -101,7 +104,9 @@ class GraspOptions:
         Iterations of each local refinement (SLSQP).
     max_evaluations : int
         Objective evaluations per refinement (a gradient's batch counts once); past them the
-        best feasible point evaluated is taken.
+        best feasible point evaluated is taken. SLSQP's line search thrashes on this
+        non-smooth objective: on the benchmark's objects 60 gave the same psi as 120 to 0.1 %
+        in half the time.
     tolerance : float
         SLSQP's precision goal for the objective (``ftol``). Finer goals than the objective's
         resolution (the sample spacing) only make SLSQP's line search thrash.
@@ -122,7 +127,7 @@ class GraspOptions:
     clearance_margin: float | None = 0.01
     inner_clearance: float = 0.003
     max_iterations: int = 60
-    max_evaluations: int = 120
+    max_evaluations: int = 60
     tolerance: float = 1e-6
 
     def __post_init__(self) -> None:
@@ -167,17 +172,12 @@ def _ramp(u, width):
     return min(max(u / width + 0.5, 0.0), 1.0)
 
 
-@njit(cache=True)
-def _cell_index(points, origin, cell, dims):
-    """The linear cell number of each point in a lattice of cubes of side ``cell``."""
-    n = points.shape[0]
-    out = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        c0 = min(max(int((points[i, 0] - origin[0]) / cell), 0), dims[0] - 1)
-        c1 = min(max(int((points[i, 1] - origin[1]) / cell), 0), dims[1] - 1)
-        c2 = min(max(int((points[i, 2] - origin[2]) / cell), 0), dims[2] - 1)
-        out[i] = (c0 * dims[1] + c1) * dims[2] + c2
-    return out
+def _cell_index(
+    points: FloatArray, origin: FloatArray, cell: float, dims: NDArray[np.int64]
+) -> NDArray[np.int64]:
+    """The linear cell number of each point (m, 3) in a lattice of cubes of side ``cell``."""
+    c = np.clip(((points - origin) / cell).astype(np.int64), 0, dims - 1)
+    return np.asarray((c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2], dtype=np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -470,6 +470,27 @@ def demonstrated_grasps(hand: Trajectory, obj: Trajectory, labels: Sequence[str]
     return obj.poses[manipulation].inv() @ hand.poses[manipulation]
 
 
+def load_demonstrated_grasps(folders: Sequence[str | Path]) -> SE3:
+    """``X_G`` (eq. 4) of several corrected demonstrations of one object: ``T_object_hand``
+    at every manipulation frame of the outputs of ``demo2robot correct`` in ``folders``.
+
+    Raises
+    ------
+    InputError
+        If a folder is not such an output or has no manipulation frame.
+    """
+    parts = []
+    for folder in folders:
+        hand, obj, labels = read_corrected(folder)
+        grasps = demonstrated_grasps(hand, obj, labels)
+        if len(grasps) == 0:
+            raise InputError("no manipulation frame in segments.csv", Path(folder) / "segments.csv")
+        parts.append(grasps)
+    if not parts:
+        raise InputError("no demonstration folder given")
+    return SE3.concatenate(parts)
+
+
 def _as_unit_quaternions(quat_xyzw: FloatArray) -> FloatArray:
     q = np.asarray(quat_xyzw, dtype=np.float64)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
@@ -519,6 +540,8 @@ def _flange_poses(
         return position, q
     back = gripper.tcp_in_flange.inv()
     p = position + np.einsum("mij,j->mi", R, back.translation[0])
+    if np.array_equal(back.rotation[0], np.eye(3)):  # a flange along the approach: same turn
+        return p, q
     return p, Rotation.from_matrix(R @ back.rotation[0]).as_quat()
 
 
@@ -571,9 +594,12 @@ def evaluate(
     in_gripper = weight > 0
     # a gripper wholly inside a solid touches no surface: its boxes' centres tell
     world_centres = np.einsum("mij,bj->mbi", R, centres) + position[:, None, :]
-    inside = model.inside(world_centres.reshape(-1, 3)).reshape(len(position), len(centres))
-    buried = inside.any(axis=1)
-    outer = np.where(buried, -np.abs(outer) - margin_outer, outer)
+    # (only where the samples leave the pose clear: a pose they already block stays blocked)
+    clear = np.flatnonzero(outer >= 0)
+    inside = model.inside(world_centres[clear].reshape(-1, 3)).reshape(len(clear), len(centres))
+    buried = clear[inside.any(axis=1)]
+    outer = outer.copy()
+    outer[buried] = -np.abs(outer[buried]) - margin_outer
     if candidates is not None:
         d_g = pose_distance(position, q, candidates, options.beta).min(axis=1)
     else:

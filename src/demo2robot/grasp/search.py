@@ -75,6 +75,8 @@ _SLACK_TOLERANCE = 1e-4
 _CENTRING_MIN = 1e-3
 #: demonstrated positions closer than this count as one for the grid's region, metres
 _ANCHOR_RESOLUTION = 0.005
+#: the grid looks at every this many surface samples
+_GRID_SUBSAMPLE = 4
 
 
 class InfeasibleGrasp(InputError):
@@ -218,8 +220,7 @@ class _Search:
     ``model`` is the part of the object within the search's reach (:meth:`ObjectModel.region`
     of a box around the demonstrations, grown by how far the grid, the centring, the
     refinement and the gripper reach): samples at the model's spacing there, however large
-    the object, and an exact collision check equal to the whole mesh's for every pose the
-    search looks at. ``whole`` is the object.
+    the object. ``whole`` is the object, which the exact collision checks take.
     """
 
     def __init__(
@@ -243,6 +244,10 @@ class _Search:
         span += gripper.reach + sample_cap(gripper, options, model) * np.sqrt(3) + model.spacing
         self.model = model.region(self.hands.min(axis=0) - span, self.hands.max(axis=0) + span)
         self.cells = SampleCells.build(self.model.points, self.model.normals)
+        # the grid screens thousands of poses on every fourth sample (the samples are random,
+        # so these are too, twice as far apart) and decides on all of them (:meth:`evaluate`)
+        coarse = slice(None, None, _GRID_SUBSAMPLE)
+        self.grid_cells = SampleCells.build(self.model.points[coarse], self.model.normals[coarse])
         # farther than this from the surface, nothing can be between the fingers
         self.holding_reach = float(
             np.linalg.norm(
@@ -273,8 +278,29 @@ class _Search:
         return lattice[np.isfinite(dist)]
 
     def evaluate(self, P: FloatArray, Q: FloatArray, options: GraspOptions) -> Evaluation:
+        """The grid's evaluation of poses (m, 3), (m, 4): on every fourth sample first, then
+        on all of them for the poses that may hold the object. A subset's slacks and room
+        are never below all samples' (a minimum over fewer), so a pose the subset finds
+        blocked is blocked; a part that reaches ``min_depth`` between the fingers leaves
+        samples of the subset there, at most two of their spacings short of that depth."""
+        coarse = self._evaluate(P, Q, options, self.grid_cells)
+        spacing = self.model.spacing * np.sqrt(_GRID_SUBSAMPLE)
+        maybe = coarse.in_gripper & (coarse.outer >= 0) & (coarse.room >= 0)
+        maybe &= coarse.depth >= options.min_depth - 2 * spacing
+        idx = np.flatnonzero(maybe)
+        if len(idx) == 0:
+            return coarse
+        fine = self._evaluate(P[idx], Q[idx], options, self.cells)
+        merged = {f.name: getattr(coarse, f.name).copy() for f in _EV_FIELDS}
+        for name, values in merged.items():
+            values[idx] = getattr(fine, name)
+        return Evaluation(**merged)
+
+    def _evaluate(
+        self, P: FloatArray, Q: FloatArray, options: GraspOptions, cells: SampleCells
+    ) -> Evaluation:
         return evaluate(
-            P, Q, self.model, self.gripper, self.demonstrated, options, self.candidates, self.cells
+            P, Q, self.model, self.gripper, self.demonstrated, options, self.candidates, cells
         )
 
     def grid(self, flange_xyzw: FloatArray, options: GraspOptions) -> _Candidates:
@@ -506,10 +532,9 @@ def adapt_grasp(
         )
     order = np.flatnonzero(ok)[np.argsort(grid.ev.psi[ok], kind="stable")]
     starts: list[FloatArray] = []
-    local = search.model
     for i in order:
         x = np.concatenate([grid.P[i], grid.Q[i]])
-        if not collides(local, gripper, _pose(x)):
+        if not collides(model, gripper, _pose(x)):
             starts.append(x)
             if len(starts) == opt.starts:
                 break
@@ -518,7 +543,7 @@ def adapt_grasp(
     t_grid = time.perf_counter()
 
     refine = _Refinement(search, kept)
-    best_x, best_psi = starts[0], float("inf")
+    best_x, best_psi = None, float("inf")
     for x0 in starts:
         refined = refine.run(x0)
         for x in (refined, x0):
@@ -526,8 +551,10 @@ def adapt_grasp(
             ev = refine.exact(x)
             psi = float(ev.psi[0])
             keeps = bool(ev.in_gripper[0]) and refine.constraints(ev).min() >= -_SLACK_TOLERANCE
-            if psi < best_psi and keeps and not collides(local, gripper, _pose(x)):
+            if psi < best_psi and keeps and not collides(model, gripper, _pose(x)):
                 best_x, best_psi = x, psi
+    if best_x is None:  # cannot be: the starts are feasible on all samples and collision free
+        raise InfeasibleGrasp("every grid pose that held the object lost it when checked again")
     # the answer checked exactly against the whole mesh
     result = _result(
         _pose(best_x),
