@@ -88,9 +88,10 @@ def test_box_grasp_moves_the_palm_out_and_centres_the_box(box):
     assert res.seconds < 10  # a sanity bound only: benchmarks/bench_grasp.py measures
 
 
-def handle_with_panel():
-    """A vertical bar (radius 1 cm) 5 cm in front of a panel whose face is the plane x = 0."""
-    panel = trimesh.creation.box((0.02, 0.40, 0.60))
+def handle_with_panel(size=(0.40, 0.60)):
+    """A vertical bar (radius 1 cm) 5 cm in front of a panel (``size`` along y and z) whose face
+    is the plane x = 0, on two posts."""
+    panel = trimesh.creation.box((0.02, *size))
     panel.apply_translation([0.01, 0.0, 0.0])
     bar = trimesh.creation.cylinder(radius=0.01, height=0.20, sections=24)
     bar.apply_translation([-0.05, 0.0, 0.0])
@@ -376,3 +377,26 @@ def test_closeness_to_the_demonstrations_is_measured_at_the_flange(box):
     assert got == pytest.approx(expected, rel=1e-12)
     # 8.25 cm behind the TCP along the approach: the flange sits nearer the hand at x = -0.2
     assert flange.translation[0, 0] == pytest.approx(-0.12 - 0.0825)
+
+
+def test_a_finger_meeting_an_edge_at_a_slant_does_not_hold():
+    """A box 9.5 cm thick, wider than the PR2 opens: turned 15 degrees over its vertical edge,
+    the gripper has part of the box between its fingers by the paper's test, but one finger
+    meets the -x face nearly edge-on (75 degrees off its closing direction), outside the pads'
+    friction cone; across an 8 cm box, square on, both fingers meet faces that face them."""
+    from demo2robot.grasp.search import holds
+
+    thick = object_from_mesh(trimesh.creation.box((0.20, 0.095, 0.25)))
+    slant = Rotation.from_euler("y", 90, degrees=True) * Rotation.from_euler("x", -15, degrees=True)
+    demo = demonstrations([-0.2, 0.0, 0.0])
+    ev = evaluate(
+        np.array([[-0.1207, 0.0178, 0.0]]), slant.as_quat()[None], thick, PR2, demo, GraspOptions()
+    )
+    assert ev.in_gripper[0] and ev.depth[0] >= GraspOptions().min_depth
+    assert ev.grip[0] < np.cos(np.arctan(GraspOptions().friction))
+    assert not holds(ev, GraspOptions())[0]
+    wide = object_from_mesh(trimesh.creation.box((0.20, 0.08, 0.25)))
+    square = evaluate(
+        np.array([[-0.09, 0.0, 0.0]]), APPROACH_X.as_quat()[None], wide, PR2, demo, GraspOptions()
+    )
+    assert holds(square, GraspOptions())[0]

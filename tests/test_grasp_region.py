@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
+from test_grasp import handle_with_panel
 
 from demo2robot.grasp import (
     GraspOptions,
@@ -57,18 +58,8 @@ def spool():
 
 
 def handle_on_panel(size=1.0):
-    """The bench's handle: a bar (radius 1 cm) 5 cm before a ``size`` x ``size`` panel, on two
-    posts; the panel's face is the plane x = 0."""
-    panel = trimesh.creation.box((0.02, size, size))
-    panel.apply_translation([0.01, 0.0, 0.0])
-    bar = trimesh.creation.cylinder(radius=0.01, height=0.20, sections=24)
-    bar.apply_translation([-0.05, 0.0, 0.0])
-    parts = [panel, bar]
-    for z in (-0.09, 0.09):
-        post = trimesh.creation.box((0.05, 0.015, 0.015))
-        post.apply_translation([-0.025, 0.0, z])
-        parts.append(post)
-    return trimesh.util.concatenate(parts)
+    """The bench's handle: a bar 5 cm before a ``size`` x ``size`` panel, on two posts."""
+    return handle_with_panel((size, size))
 
 
 def box_area_in(lo, hi):
