@@ -120,3 +120,26 @@ def test_csv_from_a_spreadsheet_with_bom_and_crlf(tmp_path):
     )
     t = read_trajectory(p)
     np.testing.assert_array_equal(t.timestamps, [1.0, 2.0])
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("", "empty file"),
+        ("time,a,gripper\n0,1,open\n", "line 1: expected the header"),
+        ("timestamp,a,gripper\n0,1\n", "line 2: 2 columns, expected 3"),
+        ("timestamp,a,gripper\n0,x,open\n", "line 2: not a number"),
+        ("timestamp,a,gripper\n0,nan,open\n", "line 2: a value is not finite"),
+        ("timestamp,a,gripper\n0,1,ajar\n", "line 2: gripper must be open or closed"),
+        ("timestamp,a,gripper\n0,1,open\n0,2,open\n", "line 3: timestamps must increase"),
+        ("timestamp,a,gripper\n", "no rows"),
+    ],
+)
+def test_bad_joints_csv_says_where(tmp_path, text, message):
+    from demo2robot.io.outputs import read_joints_csv
+
+    path = tmp_path / "joints.csv"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message) as info:
+        read_joints_csv(path)
+    assert str(info.value).startswith(str(path))

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.io import read_trajectory
-from demo2robot.io.outputs import write_robot_trajectory
+from demo2robot.io.outputs import read_joints_csv, write_joints_csv, write_robot_trajectory
 from demo2robot.io.rosbag import import_bag
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.sim import simulate
@@ -278,6 +278,44 @@ def test_export_writes_the_generated_trajectory_for_replay(tmp_path, target):
     ]
     again = runner.invoke(app, ["export", str(gen), "--to", str(tmp_path / target)])
     assert again.exit_code == 2 and "never overwritten" in again.stderr
+
+
+@pytest.mark.parametrize("target", ["joints.bag", "joints_mcap"])
+def test_export_writes_a_joint_trajectory_when_generate_wrote_joints(tmp_path, target):
+    n = 25
+    t = 2.0 + np.arange(n) / 30.0  # stamps need not start at 0
+    tcp = SE3.from_pos_quat(np.column_stack([t, t, t]), np.tile([0, 0, 0, 1.0], (n, 1)))
+    closed = np.arange(n) >= 10
+    labels = ["reach" if not c else "manipulation" for c in closed]
+    names = ["shoulder", "elbow", "wrist"]
+    rng = np.random.default_rng(4)
+    q = np.cumsum(rng.normal(scale=0.01, size=(n, 3)), axis=0)
+    gen = tmp_path / "generated"
+    gen.mkdir()
+    write_robot_trajectory(gen, t, tcp, labels, closed)
+    write_joints_csv(gen / "joints.csv", t, names, q, closed)
+    assert read_joints_csv(gen / "joints.csv")[1] == names
+    storage = ["--storage", "mcap"] if target.endswith("mcap") else []
+    r = runner.invoke(
+        app, ["export", str(gen), "--to", str(tmp_path / target), "--start", "5", *storage]
+    )
+    assert r.exit_code == 0, r.output
+    with AnyReader([tmp_path / target], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as rd:
+        found = [
+            (c.msgtype, stamp, rd.deserialize(raw, c.msgtype))
+            for c, stamp, raw in rd.messages()
+            if c.topic == "/demo2robot/joint_trajectory"
+        ]
+    ((msgtype, stamp, msg),) = found
+    assert msgtype == "trajectory_msgs/msg/JointTrajectory" and stamp == 5 * 10**9
+    assert list(msg.joint_names) == names and len(msg.points) == n
+    np.testing.assert_allclose([p.positions for p in msg.points], q, atol=1e-11)
+    offsets = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
+    np.testing.assert_allclose(offsets, t - t[0], atol=2e-9)
+    # a joints.csv on another timeline is refused, naming it
+    write_joints_csv(gen / "joints.csv", t + 0.5, names, q, closed)
+    bad = runner.invoke(app, ["export", str(gen), "--to", str(tmp_path / "again.bag")])
+    assert bad.exit_code == 2 and "joints.csv" in bad.stderr and "timeline" in bad.stderr
 
 
 def import_topics(bag, out):

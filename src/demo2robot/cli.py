@@ -560,11 +560,12 @@ def export_cmd(
 ) -> None:
     """Write a generated robot trajectory as a ROS bag: /demo2robot/path (nav_msgs/Path),
     /demo2robot/tcp (geometry_msgs/PoseStamped, one per pose, to replay) and
-    /demo2robot/gripper (std_msgs/String, open or closed, at every change)."""
+    /demo2robot/gripper (std_msgs/String, open or closed, at every change); with a joints.csv
+    (generate --robot) also /demo2robot/joint_trajectory (trajectory_msgs/JointTrajectory)."""
     import os
     import tempfile
 
-    from demo2robot.io.outputs import read_robot_trajectory
+    from demo2robot.io.outputs import read_joints_csv, read_robot_trajectory
     from demo2robot.io.rosbag import write_trajectory_bag
 
     if storage not in ("sqlite3", "mcap"):
@@ -574,13 +575,19 @@ def export_cmd(
     if to.exists():
         raise InputError("exists already; a bag is never overwritten", to)
     tcp, _, closed = read_robot_trajectory(generated)
+    joints = None
+    if (generated / "joints.csv").is_file():
+        stamps, names, positions, _ = read_joints_csv(generated / "joints.csv")
+        if len(stamps) != len(tcp) or np.abs(stamps - tcp.timestamps).max() > 1e-6:
+            raise InputError("not on the timeline of tcp.tum", generated / "joints.csv")
+        joints = (names, positions)
     parent = to.parent if str(to.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=f".{to.name}.", dir=parent) as tmp:
             staged = Path(tmp) / to.name
             times = tcp.timestamps - tcp.timestamps[0] + start
-            write_trajectory_bag(staged, times, tcp.poses, closed, frame, storage)
+            write_trajectory_bag(staged, times, tcp.poses, closed, frame, storage, joints)
             if to.exists():  # made by someone else meanwhile
                 raise InputError("exists already; a bag is never overwritten", to)
             os.replace(staged, to)

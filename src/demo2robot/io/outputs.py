@@ -243,6 +243,87 @@ def write_robot_trajectory(
             fh.write(f"{t:.9f},{label},{'closed' if c else 'open'}\n")
 
 
+def write_joints_csv(
+    path: Path,
+    timestamps: np.ndarray,
+    names: Sequence[str],
+    joints: np.ndarray,
+    closed: np.ndarray,
+) -> None:
+    """Write ``joints.csv``: header ``timestamp``, one column per joint (radians, named as in
+    the robot model), ``gripper`` (``open`` or ``closed``); one row per stamp.
+
+    Parameters
+    ----------
+    timestamps : ndarray, shape (m,)
+    names : sequence of str, length n
+    joints : ndarray, shape (m, n), radians
+    closed : ndarray of bool, shape (m,)
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.shape != (len(timestamps), len(names)):
+        raise ValueError(f"joints must be ({len(timestamps)}, {len(names)}), got {joints.shape}")
+    with open(path, "w", newline="") as fh:
+        fh.write(",".join(["timestamp", *names, "gripper"]) + "\n")
+        for t, row, c in zip(timestamps, joints, closed, strict=True):
+            values = ",".join(f"{v:.12f}" for v in row)
+            fh.write(f"{t:.9f},{values},{'closed' if c else 'open'}\n")
+
+
+def read_joints_csv(path: str | Path) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
+    """Read a ``joints.csv`` (:func:`write_joints_csv`).
+
+    Returns
+    -------
+    timestamps : ndarray, shape (m,)
+    names : list of str, length n
+    joints : ndarray, shape (m, n), radians
+    closed : ndarray of bool, shape (m,)
+
+    Raises
+    ------
+    InputError
+        Naming the file and line: no header of that form, a row of another length, a value
+        that is not a finite number, a gripper value other than ``open`` or ``closed``, stamps
+        that do not increase.
+    """
+    path = Path(path)
+    lines = read_text(path).splitlines()
+    if not lines:
+        raise InputError("empty file; expected the header timestamp,JOINT...,gripper", path)
+    header = [h.strip() for h in lines[0].split(",")]
+    if len(header) < 3 or header[0] != "timestamp" or header[-1] != "gripper":
+        raise InputError(
+            f"line 1: expected the header timestamp,JOINT...,gripper, got {lines[0][:60]!r}", path
+        )
+    names = header[1:-1]
+    stamps, rows, closed = [], [], []
+    for number, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if len(cells) != len(header):
+            raise InputError(f"line {number}: {len(cells)} columns, expected {len(header)}", path)
+        try:
+            values = [float(c) for c in cells[:-1]]
+        except ValueError:
+            raise InputError(f"line {number}: not a number in {line[:60]!r}", path) from None
+        if not all(np.isfinite(values)):
+            raise InputError(f"line {number}: a value is not finite", path)
+        if cells[-1] not in ("open", "closed"):
+            raise InputError(f"line {number}: gripper must be open or closed", path)
+        stamps.append(values[0])
+        rows.append(values[1:])
+        closed.append(cells[-1] == "closed")
+    if not stamps:
+        raise InputError("no rows after the header", path)
+    t = np.asarray(stamps)
+    if np.any(np.diff(t) <= 0):
+        bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
+        raise InputError(f"line {bad}: timestamps must increase", path)
+    return t, names, np.asarray(rows, dtype=np.float64), np.asarray(closed, dtype=bool)
+
+
 def read_robot_trajectory(folder: str | Path) -> tuple[Trajectory, list[str], np.ndarray]:
     """Read the output folder of ``demo2robot generate`` (:func:`write_robot_trajectory`).
 

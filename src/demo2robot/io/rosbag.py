@@ -358,6 +358,30 @@ def _ros_time(types: Any, nanoseconds: int) -> Any:
     return types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
 
 
+def _joint_trajectory(
+    types: Any, header: Any, joints: tuple[Sequence[str], np.ndarray], offsets: Sequence[int]
+) -> Any:
+    """A ``trajectory_msgs/JointTrajectory`` of joint positions (m, n), each point at its
+    offset (nanoseconds) from the header's stamp."""
+    names, positions = joints
+    empty = np.zeros(0, dtype=np.float64)
+    points = [
+        types["trajectory_msgs/msg/JointTrajectoryPoint"](
+            positions=np.asarray(row, dtype=np.float64),
+            velocities=empty,
+            accelerations=empty,
+            effort=empty,
+            time_from_start=types["builtin_interfaces/msg/Duration"](
+                sec=int(off // 10**9), nanosec=int(off % 10**9)
+            ),
+        )
+        for row, off in zip(positions, offsets, strict=True)
+    ]
+    return types["trajectory_msgs/msg/JointTrajectory"](
+        header=header, joint_names=list(names), points=points
+    )
+
+
 def write_trajectory_bag(
     out: str | Path,
     timestamps: np.ndarray,
@@ -365,9 +389,14 @@ def write_trajectory_bag(
     gripper_closed: Sequence[bool] | np.ndarray,
     frame: str = "world",
     storage: str = "sqlite3",
+    joints: tuple[Sequence[str], np.ndarray] | None = None,
 ) -> None:
     """A generated robot trajectory as a bag (see the module); ROS 1 if ``out`` ends in
-    ``.bag``, else a ROS 2 bag folder with ``storage`` ``sqlite3`` or ``mcap``."""
+    ``.bag``, else a ROS 2 bag folder with ``storage`` ``sqlite3`` or ``mcap``.
+
+    ``joints`` (names, positions (m, n) in radians at ``timestamps``) adds one
+    ``trajectory_msgs/JointTrajectory`` on ``/demo2robot/joint_trajectory``, stamped at the
+    first pose, its points at ``time_from_start`` from it."""
     from rosbags.typesys import Stores, get_typestore
 
     out = Path(out)
@@ -378,6 +407,7 @@ def write_trajectory_bag(
         "path": "nav_msgs/msg/Path",
         "pose": "geometry_msgs/msg/PoseStamped",
         "gripper": "std_msgs/msg/String",
+        "joints": "trajectory_msgs/msg/JointTrajectory",
     }
 
     ns = [round(float(t) * 1e9) for t in timestamps]  # one clock for stamps and recording
@@ -422,3 +452,8 @@ def write_trajectory_bag(
             if i == 0 or closed[i] != closed[i - 1]:
                 command = T[names["gripper"]](data="closed" if closed[i] else "open")
                 writer.write(c_grip, ns[i], serialize(command, names["gripper"]))
+        if joints is not None:
+            topic = "/demo2robot/joint_trajectory"
+            c_joints = writer.add_connection(topic, names["joints"], typestore=store)
+            msg = _joint_trajectory(T, header(0), joints, [n - ns[0] for n in ns])
+            writer.write(c_joints, ns[0], serialize(msg, names["joints"]))
