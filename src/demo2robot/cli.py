@@ -432,27 +432,110 @@ def generate_cmd(
     ],
     out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")],
     rate: Annotated[float, typer.Option(help="Poses per second.")] = 30.0,
+    robot: Annotated[
+        str | None,
+        typer.Option(help="Also joint trajectories for an arm: panda, or an MJCF or URDF file."),
+    ] = None,
+    flange: Annotated[
+        str | None,
+        typer.Option(help="The robot file's frame the gripper is mounted on (body, site, link)."),
+    ] = None,
+    base_pose: Annotated[
+        tuple[float, float, float, float, float, float, float] | None,
+        typer.Option(help="The arm's base in the world: X Y Z QX QY QZ QW (default: origin)."),
+    ] = None,
+    velocity_limit: Annotated[
+        float | None,
+        typer.Option(help="rad/s for every joint of an MJCF arm (it has none of its own)."),
+    ] = None,
 ) -> None:
     """Generate the robot's TCP trajectory for an object standing at OBJECT_POSE.
 
     Writes OUT/tcp.tum (TCP poses in the world frame) and OUT/segments.csv
-    (timestamp,segment,gripper with open/closed).
+    (timestamp,segment,gripper with open/closed). With --robot also OUT/joints.csv (one
+    column per joint, radians, and the gripper) and OUT/robot.json, the trajectory slowed
+    where a joint would exceed its velocity limit; a pose out of the arm's reach exits 2.
     """
     from demo2robot.io.outputs import atomic_directory, write_robot_trajectory
     from demo2robot.motion import load_model
-    from demo2robot.se3 import SE3
 
     if not (np.isfinite(rate) and rate > 0):
         raise InputError(f"--rate must be positive, got {rate}")
-    values = np.asarray(object_pose, dtype=np.float64)
-    if not np.all(np.isfinite(values)) or np.linalg.norm(values[3:]) < 1e-9:
-        raise InputError("--object-pose needs a finite position and a non-zero quaternion")
+    if robot is None and (flange, base_pose, velocity_limit) != (None, None, None):
+        raise InputError("--flange, --base-pose and --velocity-limit need --robot")
     model = load_model(model_path)
-    pose = SE3.from_pos_quat(values[:3], values[3:] / np.linalg.norm(values[3:]))
-    traj = model.generate(pose, rate)
+    traj = model.generate(_pose_option(object_pose, "--object-pose"), rate)
+    stamps = traj.timestamps
+    arm = None
+    if robot is not None:
+        arm = _joint_trajectory(model, traj, robot, flange, base_pose, velocity_limit)
+        stamps = arm[0]
     with atomic_directory(out) as tmp:
-        write_robot_trajectory(tmp, traj.timestamps, traj.tcp, traj.labels, traj.gripper_closed)
-    typer.echo(f"{len(traj)} poses over {traj.timestamps[-1]:.2f} s; wrote {out}")
+        write_robot_trajectory(tmp, stamps, traj.tcp, traj.labels, traj.gripper_closed)
+        if arm is not None:
+            from demo2robot.io.outputs import write_grasp_json, write_joints_csv
+
+            write_joints_csv(tmp / "joints.csv", stamps, arm[1], arm[2], traj.gripper_closed)
+            write_grasp_json(tmp / "robot.json", arm[3])
+    slowed = "" if arm is None or arm[4] <= 1.0 else f", slowed {arm[4]:.3g}x for the joints"
+    typer.echo(f"{len(traj)} poses over {stamps[-1] - stamps[0]:.2f} s{slowed}; wrote {out}")
+
+
+def _pose_option(values: tuple[float, ...], name: str) -> Any:
+    """A pose option (X Y Z QX QY QZ QW) as an SE3, or exit 2."""
+    from demo2robot.se3 import SE3
+
+    v = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(v)) or np.linalg.norm(v[3:]) < 1e-9:
+        raise InputError(f"{name} needs a finite position and a non-zero quaternion")
+    return SE3.from_pos_quat(v[:3], v[3:] / np.linalg.norm(v[3:]))
+
+
+def _joint_trajectory(
+    model: Any,
+    traj: Any,
+    robot: str,
+    flange: str | None,
+    base_pose: tuple[float, ...] | None,
+    velocity_limit: float | None,
+) -> tuple[np.ndarray, list[str], np.ndarray, dict[str, Any], float]:
+    """IK of a generated trajectory on an arm: the new stamps, joint names, joints (m, n),
+    the robot.json record and the slow-down factor."""
+    from demo2robot.arm import load_robot, retime, solve_trajectory
+    from demo2robot.grasp.gripper import parse_gripper
+    from demo2robot.io.outputs import robot_record
+
+    if velocity_limit is not None and not (np.isfinite(velocity_limit) and velocity_limit > 0):
+        raise InputError(f"--velocity-limit must be positive, got {velocity_limit}")
+    spec = parse_gripper(model.gripper, "the model's gripper")
+    arm = load_robot(
+        robot if robot == "panda" else Path(robot),
+        flange=flange,
+        gripper=spec,
+        base_pose=None if base_pose is None else _pose_option(base_pose, "--base-pose"),
+        velocity_limits=velocity_limit,
+    )
+    ik = solve_trajectory(arm, traj.timestamps, traj.tcp)
+    stamps, factor = retime(traj.timestamps, ik.joints, arm.velocity_limits)
+    log.info(
+        "IK: %d poses, %.2f ms per pose, largest TCP error %.2f mm and %.2f deg",
+        len(stamps),
+        1e3 * float(np.mean(ik.seconds)),
+        1e3 * float(ik.position_error.max()),
+        float(ik.orientation_error_deg.max()),
+    )
+    name = "panda" if robot == "panda" else Path(robot).stem
+    record = robot_record(
+        name,
+        arm.base_pose,
+        arm.joint_names,
+        arm.position_limits,
+        arm.velocity_limits,
+        arm.tcp_in_flange,
+        spec.record(),
+        robot,
+    )
+    return stamps, list(arm.joint_names), ik.joints, record, factor
 
 
 @app.command("demonstrate")

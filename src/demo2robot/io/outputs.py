@@ -324,6 +324,44 @@ def read_joints_csv(path: str | Path) -> tuple[np.ndarray, list[str], np.ndarray
     return t, names, np.asarray(rows, dtype=np.float64), np.asarray(closed, dtype=bool)
 
 
+def robot_record(
+    name: str,
+    base_pose: SE3,
+    joints: Sequence[str],
+    position_limits: np.ndarray,
+    velocity_limits: np.ndarray,
+    tcp_in_flange: SE3,
+    gripper: dict[str, Any],
+    model: str,
+) -> dict[str, Any]:
+    """The content of ``robot.json`` (``DESIGN.md``): the arm a joint trajectory is for.
+
+    Parameters
+    ----------
+    base_pose : SE3, length 1
+        ``T_world_base``.
+    position_limits : ndarray, shape (n, 2)
+    velocity_limits : ndarray, shape (n,)
+    tcp_in_flange : SE3, length 1
+    gripper : dict
+        The mounted gripper spec's record (its name and values).
+    model : str
+        ``"panda"`` or the robot file's path as given.
+    """
+    return {
+        "name": name,
+        "base_pose": base_pose.as_array()[0].tolist(),
+        "joints": list(joints),
+        "limits": {
+            "position": np.asarray(position_limits, dtype=np.float64).tolist(),
+            "velocity": np.asarray(velocity_limits, dtype=np.float64).tolist(),
+        },
+        "tcp_in_flange": grasp_record(tcp_in_flange),
+        "gripper": gripper,
+        "model": model,
+    }
+
+
 def read_robot_trajectory(folder: str | Path) -> tuple[Trajectory, list[str], np.ndarray]:
     """Read the output folder of ``demo2robot generate`` (:func:`write_robot_trajectory`).
 
