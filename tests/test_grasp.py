@@ -231,11 +231,11 @@ def test_kernel_matches_a_plain_numpy_reference(box, offset, quat):
         assert not np.isfinite(ev.part_y[0]).any() and ev.grip[0] == -1.0
     else:
         assert ev.part_y[0] == pytest.approx(part, abs=1e-12)
-        # the kernel keeps the best normal within a band of the running extreme: between the
-        # best within one band of the final extreme and the best within two
+        # the kernel keeps the best normal of samples near its running extreme, the extreme
+        # always among them: between the extreme's own and the best within two bands
         q_y = (box.points - position) @ R[:, 1]
         grips = [
-            _reference_grip(box.normals, quat, q_y, footprint, b * box.spacing) for b in (1, 2)
+            _reference_grip(box.normals, quat, q_y, footprint, b * box.spacing) for b in (1e-9, 2)
         ]
         assert grips[0] - 1e-12 <= ev.grip[0] <= grips[1] + 1e-12
     R = Rotation.from_quat(quat).as_matrix()

@@ -255,6 +255,8 @@ def _one_pose(
     y_hi = -np.inf
     face_lo = -1.0
     face_hi = -1.0
+    anchor_lo = np.inf
+    anchor_hi = -np.inf
     depth = 0.0
     # the cells that the grown box's bounding box, in the object frame, overlaps
     lo_i = np.empty(3, dtype=np.int64)
@@ -295,17 +297,18 @@ def _one_pose(
                     sz += wi * z
                 if abs(x) <= half_width and abs(z) <= half_length and abs(y) < outer_y:
                     # the surface a closing finger meets first, and how squarely it faces the
-                    # finger: the best of the samples within ``band`` (about; up to twice
-                    # that) of the part's extreme on each side
+                    # finger, in one pass: the best of the samples within ``band`` below an
+                    # anchor that moves up to a sample more than ``band`` above it (so within
+                    # two bands of the part's extreme, the extreme itself always among them)
                     ny = R[k, 0, 1] * normals[i, 0] + R[k, 1, 1] * normals[i, 1]
                     ny += R[k, 2, 1] * normals[i, 2]
-                    if y > y_hi + band:
-                        face_hi = ny
-                    elif y > y_hi - band:
+                    if y > anchor_hi + band:
+                        anchor_hi, face_hi = y, ny
+                    elif y >= anchor_hi - band:
                         face_hi = max(face_hi, ny)
-                    if y < y_lo - band:
-                        face_lo = -ny
-                    elif y < y_lo + band:
+                    if y < anchor_lo - band:
+                        anchor_lo, face_lo = y, -ny
+                    elif y <= anchor_lo + band:
                         face_lo = max(face_lo, -ny)
                     y_lo = min(y_lo, y)
                     y_hi = max(y_hi, y)
@@ -402,8 +405,9 @@ def _pose_terms(
        largest ``half_length - z`` of a sample in it (0 where none is);
     9. ``grip``: how squarely the surface faces each finger where the closing finger meets the
        part (at 6 and 7): the cosine between the surface's outward normal and the direction
-       the finger closes from, the best of the samples within ``band`` of the part's extreme,
-       the worse of the two fingers (-1 where there is no part).
+       the finger closes from, the best of the samples within two ``band`` of the part's
+       extreme (the extreme's own always among them), the worse of the two fingers (-1 where
+       there is no part).
 
     A pose keeps its margins where ``outer`` and ``inner`` are not negative. Only samples within
     ``cap`` of the gripper's bounding box count: slacks are capped at ``cap - margin_outer``,
