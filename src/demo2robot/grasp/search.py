@@ -233,7 +233,7 @@ class _Search:
     ):
         self.demonstrated, self.whole, self.gripper = demonstrated, model, gripper
         self.options, self.candidates = options, candidates
-        self.flange_tcp = gripper.tcp_in_flange if gripper.tcp_in_flange is not None else None
+        self.flange_tcp = gripper.tcp_in_flange
         anchors = np.unique(np.round(demonstrated.translation / _ANCHOR_RESOLUTION), axis=0)
         self.hands = anchors * _ANCHOR_RESOLUTION
         flange = (
@@ -297,10 +297,25 @@ class _Search:
         return Evaluation(**merged)
 
     def _evaluate(
-        self, P: FloatArray, Q: FloatArray, options: GraspOptions, cells: SampleCells
+        self,
+        P: FloatArray,
+        Q: FloatArray,
+        options: GraspOptions,
+        cells: SampleCells,
+        soft: float = 0.0,
     ) -> Evaluation:
+        """The objective at poses (m, 3), (m, 4) on ``cells``, for this search's object,
+        gripper, demonstrations and planner grasps."""
         return evaluate(
-            P, Q, self.model, self.gripper, self.demonstrated, options, self.candidates, cells
+            P,
+            Q,
+            self.model,
+            self.gripper,
+            self.demonstrated,
+            options,
+            self.candidates,
+            cells,
+            soft=soft,
         )
 
     def grid(self, flange_xyzw: FloatArray, options: GraspOptions) -> _Candidates:
@@ -367,17 +382,8 @@ class _Refinement:
             self.evaluations += 1
             if self.evaluations > self.options.max_evaluations:
                 raise _OutOfEvaluations
-        return evaluate(
-            X[:, :3],
-            X[:, 3:],
-            s.model,
-            s.gripper,
-            s.demonstrated,
-            self.options,
-            s.candidates,
-            s.cells,
-            soft=s.model.spacing if soft else 0.0,
-        )
+        width = s.model.spacing if soft else 0.0
+        return s._evaluate(X[:, :3], X[:, 3:], self.options, s.cells, soft=width)
 
     def exact(self, x: FloatArray) -> Evaluation:
         """The objective with the paper's hard in-gripper test."""
@@ -464,27 +470,33 @@ def _grid_stage(search: _Search) -> tuple[_Candidates, NDArray[np.bool_], GraspO
         ok = _feasible(grid.ev, opt)
         if ok.any():
             return grid, ok, opt
-    ev = grid.ev
-    holding = holds(ev, opt) & (ev.outer >= 0) & (ev.room > 0)
-    if holding.any():
-        inner = min(opt.inner_clearance, 0.5 * float(ev.room[holding].max()))
+    inner = _half_the_room(grid.ev, opt)
+    if inner is not None:
         log.info("grasp adaption: the part leaves %.1f mm between the fingers", 1e3 * inner)
-        return grid, _feasible(ev, opt, inner), dataclasses.replace(opt, inner_clearance=inner)
+        return grid, _feasible(grid.ev, opt, inner), dataclasses.replace(opt, inner_clearance=inner)
     # last, the outer margin shrinks to what the samples can resolve, a sample spacing
     spacing = search.model.spacing
     bare = dataclasses.replace(opt, clearance_margin=min(margins(opt, search.model)[0], spacing))
     grid = _Candidates(grid.P, grid.Q, search.evaluate(grid.P, grid.Q, bare))
-    ev = grid.ev
-    holding = holds(ev, opt) & (ev.outer >= 0) & (ev.room > 0)
-    if not holding.any():
-        return grid, holding, bare
-    inner = min(opt.inner_clearance, 0.5 * float(ev.room[holding].max()))
+    inner = _half_the_room(grid.ev, opt)
+    if inner is None:
+        return grid, np.zeros(len(grid.P), dtype=bool), bare
     log.info(
         "grasp adaption: no pose keeps the margins, keeping %.1f mm (outer) and %.1f mm (inner)",
         1e3 * spacing,
         1e3 * inner,
     )
-    return grid, _feasible(ev, opt, inner), dataclasses.replace(bare, inner_clearance=inner)
+    return grid, _feasible(grid.ev, opt, inner), dataclasses.replace(bare, inner_clearance=inner)
+
+
+def _half_the_room(ev: Evaluation, options: GraspOptions) -> float | None:
+    """The inner margin to keep where no pose keeps ``inner_clearance``: half the most room
+    that a pose holding the object and keeping its outer margin leaves between its fingers
+    and the part (at most ``inner_clearance``); None where no such pose leaves any."""
+    holding = holds(ev, options) & (ev.outer >= 0) & (ev.room > 0)
+    if not holding.any():
+        return None
+    return min(options.inner_clearance, 0.5 * float(ev.room[holding].max()))
 
 
 def adapt_grasp(
