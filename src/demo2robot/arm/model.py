@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from demo2robot.errors import InputError
 from demo2robot.grasp.gripper import DEFAULT_GRIPPER, GripperSpec, load_gripper
 from demo2robot.se3 import SE3
-from demo2robot.sim.mujoco_adapter import COMPILER, wxyz_to_xyzw, xyzw_to_wxyz
+from demo2robot.sim.mujoco_adapter import COMPILER, mjcf_pose, wxyz_to_xyzw, xyzw_to_wxyz
 
 log = logging.getLogger(__name__)
 
@@ -173,15 +173,6 @@ def _dh_pose(a: float, d: float, alpha: float) -> SE3:
     c, s = math.cos(alpha), math.sin(alpha)
     R = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
     return SE3(R, np.array([a, -s * d, c * d]))
-
-
-def mjcf_pose(pose: SE3) -> str:
-    """``pos="..." quat="..."`` of a pose (length 1), to full double precision (the
-    adapter's :func:`~demo2robot.sim.mujoco_adapter.mjcf_pose` writes 9 digits, which leaves
-    1e-9 of error in a kinematic chain)."""
-    p = " ".join(repr(float(v)) for v in pose.translation[0])
-    q = " ".join(repr(float(v)) for v in xyzw_to_wxyz(pose.quat_xyzw[0]))
-    return f'pos="{p}" quat="{q}"'
 
 
 def _fmt(values: ArrayLike) -> str:

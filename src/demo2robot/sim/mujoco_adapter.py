@@ -33,9 +33,10 @@ def wxyz_to_xyzw(q: ArrayLike) -> FloatArray:
 
 
 def mjcf_pose(pose: SE3) -> str:
-    """``pos="..." quat="..."`` attributes of an MJCF element for a pose (length 1)."""
-    p = " ".join(f"{v:.9g}" for v in pose.translation[0])
-    q = " ".join(f"{v:.9g}" for v in xyzw_to_wxyz(pose.quat_xyzw[0]))
+    """``pos="..." quat="..."`` attributes of an MJCF element for a pose (length 1), to full
+    double precision (9 digits left 1e-9 of error in a chain of links)."""
+    p = " ".join(repr(float(v)) for v in pose.translation[0])
+    q = " ".join(repr(float(v)) for v in xyzw_to_wxyz(pose.quat_xyzw[0]))
     return f'pos="{p}" quat="{q}"'
 
 
