@@ -655,11 +655,10 @@ def gripper_collision_objects(gripper: GripperSpec) -> list[tuple[fcl.Box, Float
     return [(fcl.Box(*(2 * h)), c) for c, h in zip(centres, halves, strict=True)]
 
 
-def clearance(model: ObjectModel, gripper: GripperSpec, pose: SE3) -> float:
-    """The smallest distance of the open gripper at ``pose`` (``T_object_tcp``, length 1) to
-    the mesh, metres, exactly (fcl); 0 where it collides."""
-    if collides(model, gripper, pose):
-        return 0.0
+def surface_distance(model: ObjectModel, gripper: GripperSpec, pose: SE3) -> float:
+    """The smallest distance of the open gripper's boxes at ``pose`` to the mesh's surface,
+    metres (fcl; 0 where they touch it): the clearance of a pose :func:`collides` clears (a
+    gripper buried in the solid is far from the surface too)."""
     R, t = pose.rotation[0], pose.translation[0]
     request = fcl.DistanceRequest()
     nearest = math.inf

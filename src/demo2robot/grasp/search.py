@@ -48,11 +48,11 @@ from demo2robot.grasp.quality import (
     Evaluation,
     GraspOptions,
     SampleCells,
-    clearance,
     collides,
     evaluate,
     margins,
     sample_cap,
+    surface_distance,
 )
 from demo2robot.io.outputs import grasp_record
 from demo2robot.se3 import SE3
@@ -619,15 +619,15 @@ def _result(
     **extra: Any,
 ) -> GraspResult:
     """A :class:`GraspResult` of a pose and its (one-pose) evaluation, checked exactly."""
-    gap = clearance(model, gripper, pose)
+    free = not collides(model, gripper, pose)
     return GraspResult(
         grasp=pose,
         psi=float(ev.psi[0]),
         d_g=float(ev.d_g[0]),
         d_d=float(ev.d_d[0]),
         object_in_gripper=bool(ev.in_gripper[0]),
-        collision_free=not collides(model, gripper, pose),
-        clearance_m=gap,
+        collision_free=free,
+        clearance_m=surface_distance(model, gripper, pose) if free else 0.0,
         seconds=seconds,
         **extra,
     )
