@@ -465,19 +465,21 @@ def generate_cmd(
         raise InputError("--flange, --base-pose and --velocity-limit need --robot")
     model = load_model(model_path)
     traj = model.generate(_pose_option(object_pose, "--object-pose"), rate)
-    stamps = traj.timestamps
-    arm = None
+    record, joints = None, None
     if robot is not None:
-        arm = _joint_trajectory(model, traj, robot, flange, base_pose, velocity_limit)
-        stamps = arm[0]
+        record, joints = _joint_trajectory(model, traj, robot, flange, base_pose, velocity_limit)
+    stamps = traj.timestamps if joints is None else joints.timestamps
     with atomic_directory(out) as tmp:
         write_robot_trajectory(tmp, stamps, traj.tcp, traj.labels, traj.gripper_closed)
-        if arm is not None:
+        if record is not None and joints is not None:
             from demo2robot.io.outputs import write_grasp_json, write_joints_csv
 
-            write_joints_csv(tmp / "joints.csv", stamps, arm[1], arm[2], traj.gripper_closed)
-            write_grasp_json(tmp / "robot.json", arm[3])
-    slowed = "" if arm is None or arm[4] <= 1.0 else f", slowed {arm[4]:.3g}x for the joints"
+            names = record["joints"]
+            write_joints_csv(tmp / "joints.csv", stamps, names, joints.joints, traj.gripper_closed)
+            write_grasp_json(tmp / "robot.json", record)
+    slowed = ""
+    if joints is not None and joints.slowdown > 1.0:
+        slowed = f", slowed {joints.slowdown:.3g}x for the joints"
     typer.echo(f"{len(traj)} poses over {stamps[-1] - stamps[0]:.2f} s{slowed}; wrote {out}")
 
 
@@ -498,10 +500,10 @@ def _joint_trajectory(
     flange: str | None,
     base_pose: tuple[float, ...] | None,
     velocity_limit: float | None,
-) -> tuple[np.ndarray, list[str], np.ndarray, dict[str, Any], float]:
-    """IK of a generated trajectory on an arm: the new stamps, joint names, joints (m, n),
-    the robot.json record and the slow-down factor."""
-    from demo2robot.arm import load_robot, retime, solve_trajectory
+) -> tuple[dict[str, Any], Any]:
+    """A generated trajectory on an arm: the robot.json record and the arm's
+    :class:`~demo2robot.arm.JointTrajectory`."""
+    from demo2robot.arm import joint_trajectory, load_robot
     from demo2robot.grasp.gripper import parse_gripper
     from demo2robot.io.outputs import robot_record
 
@@ -515,18 +517,9 @@ def _joint_trajectory(
         base_pose=None if base_pose is None else _pose_option(base_pose, "--base-pose"),
         velocity_limits=velocity_limit,
     )
-    ik = solve_trajectory(arm, traj.timestamps, traj.tcp)
-    stamps, factor = retime(traj.timestamps, ik.joints, arm.velocity_limits)
-    log.info(
-        "IK: %d poses, %.2f ms per pose, largest TCP error %.2f mm and %.2f deg",
-        len(stamps),
-        1e3 * float(np.mean(ik.seconds)),
-        1e3 * float(ik.position_error.max()),
-        float(ik.orientation_error_deg.max()),
-    )
-    name = "panda" if robot == "panda" else Path(robot).stem
+    joints = joint_trajectory(arm, traj.timestamps, traj.tcp)
     record = robot_record(
-        name,
+        "panda" if robot == "panda" else Path(robot).stem,
         arm.base_pose,
         arm.joint_names,
         arm.position_limits,
@@ -535,7 +528,7 @@ def _joint_trajectory(
         spec.record(),
         robot,
     )
-    return stamps, list(arm.joint_names), ik.joints, record, factor
+    return record, joints
 
 
 @app.command("demonstrate")

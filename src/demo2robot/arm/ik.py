@@ -464,3 +464,52 @@ def solve_trajectory(
         seconds=seconds,
         time_scaling=scaling,
     )
+
+
+@dataclass(frozen=True)
+class JointTrajectory:
+    """A TCP trajectory as the arm's joints, slowed where a joint would be too fast.
+
+    Attributes
+    ----------
+    timestamps : ndarray, shape (m,)
+        The stamps after :func:`retime`, s.
+    joints : ndarray, shape (m, n)
+        Columns in :attr:`Robot.joint_names` order, rad (m).
+    slowdown : float
+        New duration over the old one (1.0 where nothing was slowed).
+    ik : IKResult
+        The IK's own figures: errors, iterations and times per pose.
+    """
+
+    timestamps: FloatArray
+    joints: FloatArray
+    slowdown: float
+    ik: IKResult
+
+
+def joint_trajectory(
+    robot: Robot,
+    timestamps: ArrayLike,
+    T_world_tcp: SE3,
+    options: IKOptions | None = None,
+    *,
+    source: str | None = None,
+) -> JointTrajectory:
+    """:func:`solve_trajectory`, then :func:`retime` to the robot's velocity limits.
+
+    Raises
+    ------
+    Unreachable
+        For the first pose not within tolerance.
+    """
+    ik = solve_trajectory(robot, timestamps, T_world_tcp, options, source=source)
+    stamps, factor = retime(timestamps, ik.joints, robot.velocity_limits)
+    log.info(
+        "IK: %d poses, %.2f ms per pose, largest TCP error %.2f mm and %.2f deg",
+        len(stamps),
+        1e3 * float(np.mean(ik.seconds)),
+        1e3 * float(ik.position_error.max()),
+        float(ik.orientation_error_deg.max()),
+    )
+    return JointTrajectory(stamps, ik.joints, factor, ik)
