@@ -79,6 +79,12 @@ def pose_errors(A: SE3, B: SE3) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
+def dh_tcp_errors(robot: Robot, joints: np.ndarray, targets: SE3) -> tuple[np.ndarray, ...]:
+    """Errors of the TCP by the DH table (base at the origin) against targets."""
+    T = np.array([dh_flange(q) for q in joints]) @ robot.tcp_in_flange.as_matrix()[0]
+    return pose_errors(SE3(T[:, :3, :3], T[:, :3, 3]), targets)
+
+
 # -- forward kinematics --------------------------------------------------------------------------
 
 
@@ -197,6 +203,42 @@ def test_long_trajectory_solved_continuously(panda: Robot) -> None:
     assert factor == 1.0
     np.testing.assert_array_equal(stamps, t)
     assert result.seconds.shape == (61,) and np.all(result.seconds > 0)
+
+
+def test_a_trajectory_not_followed_from_rest_is_tracked_again_from_other_starts() -> None:
+    """From the stretched zero posture (a singularity) the arc's first pose is not reached;
+    restarts from random joints follow the whole arc."""
+    stretched = load_robot("panda", gripper=load_gripper("panda"), rest=np.clip(0.0, LO, HI))
+    t, targets = arc(2.0, 61)
+    with pytest.raises(Unreachable, match=r"t = 0\.0 s"):
+        solve_trajectory(stretched, t, targets, IKOptions(first_pose_starts=1))
+    result = solve_trajectory(stretched, t, targets)
+    assert result.starts > 1
+    dp, da = dh_tcp_errors(stretched, result.joints, targets)
+    assert dp.max() < 2e-3 and da.max() < 1.0
+    assert np.abs(np.diff(result.joints, axis=0)).max() < 0.1  # one configuration throughout
+
+
+def test_a_path_no_start_follows_is_refused_though_each_pose_is_in_reach(panda: Robot) -> None:
+    """The TCP turned 240 degrees about its own axis in place: more than joint 7's range
+    can give on the way, so tracking stops however it starts, and the error says that
+    the pose by itself is in reach (which a solve of that pose alone confirms)."""
+    T0 = tcp_pose(panda, READY)
+    n = 25
+    turn = np.linspace(0.0, np.radians(240.0), n)
+    R = T0.rotation[0] @ Rotation.from_euler("z", turn[:, None]).as_matrix()
+    targets = SE3(R, np.repeat(T0.translation, n, axis=0))
+    t = np.linspace(0.0, 3.0, n)
+    with pytest.raises(Unreachable, match="along the motion") as info:
+        solve_trajectory(panda, t, targets)
+    err = info.value
+    assert err.alone and "joint7" in err.at_limits and 0 < err.index < n
+    k = err.index
+    assert err.stamp == t[k]
+    one = solve_trajectory(panda, [0.0], targets[k]).joints
+    assert np.all(one >= LO) and np.all(one <= HI)
+    dp, da = dh_tcp_errors(panda, one, targets[k])
+    assert dp[0] < 2e-3 and da[0] < 1.0
 
 
 def test_too_fast_trajectory_reported_and_retimed(panda: Robot) -> None:
@@ -338,14 +380,19 @@ def write_urdf(path: Path, mesh: str | None = None) -> Path:
     return path
 
 
-def write_mjcf(path: Path) -> Path:
+def write_mjcf(
+    path: Path, wrist_limit: float | None = None, home: tuple[float, ...] | None = None
+) -> Path:
+    """The arm as MJCF: its last joint unlimited as the URDF's continuous one, unless
+    ``wrist_limit`` bounds it; a keyframe ``home`` if given."""
     # eulerseq XYZ: fixed axes, as URDF's rpy
     body = [
         '<mujoco model="arm6"><compiler angle="radian" eulerseq="XYZ"/><worldbody>',
         '<geom type="box" size="0.05 0.05 0.05"/>',
     ]
     for i, (xyz, rpy, axis) in enumerate(ARM6, start=1):
-        limits = f'range="{-ARM6_LIMIT} {ARM6_LIMIT}" limited="true"'
+        bound = ARM6_LIMIT if i < 6 else wrist_limit
+        limits = 'limited="false"' if bound is None else f'range="{-bound} {bound}" limited="true"'
         body.append(
             f'<body name="l{i}" pos="{_v(xyz)}" euler="{_v(rpy)}">'
             f'<joint name="j{i}" type="hinge" axis="{_v(axis)}" {limits}/>'
@@ -353,7 +400,10 @@ def write_mjcf(path: Path) -> Path:
         )
     body.append(f'<site name="tool0" pos="{_v(TOOL0[0])}" euler="{_v(TOOL0[1])}"/>')
     body.append("</body>" * len(ARM6))
-    body.append("</worldbody></mujoco>\n")
+    body.append("</worldbody>")
+    if home is not None:
+        body.append(f'<keyframe><key name="home" qpos="{_v(home)}"/></keyframe>')
+    body.append("</mujoco>\n")
     path.write_text("".join(body))
     return path
 
@@ -424,6 +474,12 @@ def test_user_mjcf_arm(tmp_path: Path) -> None:
         (flange_pose(offset, q) @ pr2.tcp_in_flange).as_matrix(),
         atol=1e-12,
     )
+    np.testing.assert_array_equal(robot.rest, np.zeros(6))  # no keyframe: zero
+    np.testing.assert_allclose(robot.position_limits[5], [-2 * np.pi, 2 * np.pi])  # unlimited
+    home = (0.1, 0.5, -0.4, 0.3, 0.0, 3.0)
+    keyed = write_mjcf(tmp_path / "keyed.xml", wrist_limit=2.0, home=home)
+    keyed_rest = load_robot(keyed, flange="tool0", velocity_limits=1.0).rest
+    np.testing.assert_allclose(keyed_rest, (*home[:5], 2.0))  # the keyframe, into the limits
     named = load_robot(path, flange="l6", velocity_limits={f"j{i}": 1.0 for i in range(1, 7)})
     assert named.flange_type == "body"
     with pytest.raises(InputError, match=r"available: .*l6.*tool0"):

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_arm import ARM6_VELOCITY, arm6_tool0, dh_flange, write_urdf
+from test_arm import ARM6_VELOCITY, arm6_tool0, dh_flange, write_mjcf, write_urdf
 from typer.testing import CliRunner
 
 from demo2robot.cli import app
@@ -127,21 +127,56 @@ def test_a_users_urdf_arm_is_driven_through_the_same_command(model, tmp_path):
     check_output(out, fk, list(ARM6_VELOCITY))
 
 
+def test_a_users_mjcf_arm_is_driven_through_the_same_command(model, tmp_path):
+    """The same 6-DoF arm as MJCF, its tool0 a site, its wrist unlimited as the URDF's."""
+    path = write_mjcf(tmp_path / "arm6.xml")
+    out = tmp_path / "gen"
+    r = generate(
+        model, out, "--robot", str(path), "--flange", "tool0", "--velocity-limit", "2",
+        pose=ARM6_OBJECT_POSE,
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    robot = json.loads((out / "robot.json").read_text())
+    assert robot["name"] == "arm6" and robot["model"] == str(path)
+    fk = world_tcp(np.eye(4), arm6_tool0, matrix(robot["tcp_in_flange"]))
+    check_output(out, fk, [2.0] * 6)
+
+
+def test_a_wrist_limit_the_motion_needs_past_is_out_of_reach(model, tmp_path):
+    """With its wrist bounded to ±2.5 rad the arm cannot turn the gripper as far as the door
+    needs: exit 2, naming a stamp of the motion, nothing written."""
+    path = write_mjcf(tmp_path / "arm6.xml", wrist_limit=2.5)
+    out = tmp_path / "gen"
+    r = generate(
+        model, out, "--robot", str(path), "--flange", "tool0", "--velocity-limit", "2",
+        pose=ARM6_OBJECT_POSE,
+    )  # fmt: skip
+    assert r.exit_code == 2
+    assert not out.exists()
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "is out of reach" in err[0] and "j6 at its limit" in err[0], err
+    stamp = float(err[0].split("pose at t = ")[1].split(" s ")[0])
+    plain = generate(model, tmp_path / "plain", pose=ARM6_OBJECT_POSE)
+    assert plain.exit_code == 0
+    stamps = read_trajectory(tmp_path / "plain" / "tcp.tum").timestamps
+    assert np.min(np.abs(stamps - stamp)) < 1e-9 and stamp > stamps[0]  # a pose mid-motion
+
+
 def test_a_users_mjcf_arm_slower_than_the_motion_is_slowed_down(model, tmp_path):
-    """The panda written out as a user's MJCF (its flange a site), with joints limited to
-    0.7 rad/s: the demonstrated speed needs more, so the trajectory is slowed, all three
-    files on the new stamps."""
+    """The panda written out as a user's MJCF (its flange a site, its rest the straight
+    zero posture), with joints limited to 0.4 rad/s: the demonstrated speed needs more, so
+    the trajectory is slowed, all three files on the new stamps."""
     from demo2robot.arm import panda_mjcf
 
     path = tmp_path / "arm.xml"
     path.write_text(panda_mjcf(gripper_geoms=False))
     out = tmp_path / "gen"
-    r = generate(model, out, "--robot", str(path), "--flange", "flange", "--velocity-limit", "0.7")
+    r = generate(model, out, "--robot", str(path), "--flange", "flange", "--velocity-limit", "0.4")
     assert r.exit_code == 0, r.output
     assert "slowed" in r.output
     robot = json.loads((out / "robot.json").read_text())
     fk = world_tcp(np.eye(4), dh_flange, matrix(robot["tcp_in_flange"]))
-    _, stamps, _ = check_output(out, fk, [0.7] * 7)
+    _, stamps, _ = check_output(out, fk, [0.4] * 7)
     plain = generate(model, tmp_path / "plain")
     original = read_trajectory(tmp_path / "plain" / "tcp.tum").timestamps
     assert plain.exit_code == 0 and stamps[-1] - stamps[0] > 1.05 * (original[-1] - original[0])

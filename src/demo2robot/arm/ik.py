@@ -13,6 +13,11 @@ A step that needs a joint faster than its limit is not clipped (clipping would l
 behind its path): the IK reaches the pose in further iterations and the result reports, per
 step, the time scaling the step needs (:func:`time_scaling`); :func:`retime` stretches the
 stamps so that no step exceeds the limits.
+
+Continuous tracking depends on where it starts: from one configuration a joint may run into
+its limit halfway (the wrist turned the wrong way round at the start), from another the same
+path is followed to its end. A trajectory not followed from the rest posture is tracked again
+from random starts; a pose is out of reach only when no start reaches it.
 """
 
 from __future__ import annotations
@@ -34,6 +39,9 @@ log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 
+#: a joint this close to a position limit (rad or m) is named as at it in :class:`Unreachable`
+LIMIT_MARGIN = 1e-3
+
 
 class Unreachable(InputError):
     """A TCP pose the arm cannot reach within tolerance.
@@ -48,6 +56,12 @@ class Unreachable(InputError):
         Position error left at the best joints found, m.
     angle_deg : float
         Orientation error left, degrees.
+    at_limits : tuple of str
+        The joints at a position limit there.
+    alone : bool
+        Whether the pose by itself is in reach (from some start): then it is the path to it
+        that no start of the arm follows within the joint limits, and another placement of
+        the base may.
     """
 
     def __init__(
@@ -58,15 +72,28 @@ class Unreachable(InputError):
         angle_deg: float,
         source: str | None = None,
         angle_tolerance_deg: float = 1.0,
+        *,
+        at_limits: tuple[str, ...] = (),
+        alone: bool = False,
     ):
         self.stamp = float(stamp)
         self.index = int(index)
         self.distance = float(distance)
         self.angle_deg = float(angle_deg)
+        self.at_limits = tuple(at_limits)
+        self.alone = bool(alone)
         left = f"{100 * self.distance:.1f} cm"
         if self.angle_deg > angle_tolerance_deg:
             left += f" and {self.angle_deg:.1f} degrees"
-        super().__init__(f"pose at t = {self.stamp!r} s is out of reach: {left} left", source)
+        where = "out of reach"
+        if self.alone:
+            where = "out of reach along the motion (in reach by itself; move the robot's base)"
+        limits = ""
+        if len(self.at_limits) == 1:
+            limits = f", {self.at_limits[0]} at its limit"
+        elif self.at_limits:
+            limits = f", {' and '.join(self.at_limits)} at their limits"
+        super().__init__(f"pose at t = {self.stamp!r} s is {where}: {left} left{limits}", source)
 
 
 @dataclass(frozen=True)
@@ -87,15 +114,19 @@ class IKOptions:
     extra_iterations : int
         Further iterations for a pose not reached within ``max_iterations`` (a step faster
         than the velocity limits allow, or a long way), and the cap for the first pose, each
-        moving a joint at most ``velocity_limit * free_dt``.
-    free_dt : float
-        The time step (s) the velocity limits are applied with for the first pose and for the
-        extra iterations: a trust region that keeps each step small.
+        moving a joint at most ``max_step``.
+    max_step : float
+        The trust region of those iterations: no joint moves farther in one, rad (m); the
+        same for every arm, whatever its velocity limits.
+    first_pose_starts : int
+        Starts tried for the first pose (the rest posture, then random joint vectors inside
+        the limits) before it is out of reach; each costs one pose's iterations.
     restarts : int
-        If the first pose is not reached from the rest posture, it is tried again from this
-        many random joint vectors inside the limits (drawn with ``seed``).
+        If a pose after the first is not reached, the whole trajectory is tracked again up
+        to this many times, each from a start found from a random joint vector (see
+        :func:`solve_trajectory`).
     seed : int
-        Seed of those random starts.
+        Seed of the random starts.
     position_cost : float
         Weight of the TCP's position error (per metre).
     orientation_cost : float
@@ -124,7 +155,8 @@ class IKOptions:
     refine: float = 0.1
     max_iterations: int = 20
     extra_iterations: int = 300
-    free_dt: float = 0.05
+    max_step: float = 0.05
+    first_pose_starts: int = 32
     restarts: int = 8
     seed: int = 0
     position_cost: float = 1.0
@@ -137,12 +169,14 @@ class IKOptions:
     raise_unreachable: bool = True
 
     def __post_init__(self) -> None:
-        for key in ("position_tolerance", "orientation_tolerance_deg", "free_dt", "refine"):
+        for key in ("position_tolerance", "orientation_tolerance_deg", "max_step", "refine"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{key} must be positive, got {value}")
-        if self.max_iterations < 1 or self.extra_iterations < 0 or self.restarts < 0:
-            raise ValueError("max_iterations must be >= 1, extra_iterations and restarts >= 0")
+        if self.max_iterations < 1 or self.first_pose_starts < 1:
+            raise ValueError("max_iterations and first_pose_starts must be >= 1")
+        if self.extra_iterations < 0 or self.restarts < 0:
+            raise ValueError("extra_iterations and restarts must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -166,6 +200,11 @@ class IKResult:
     time_scaling : ndarray, shape (m - 1,)
         Per step, the factor by which it must be slowed for no joint to exceed its velocity
         limit (:func:`time_scaling`); values above 1 need :func:`retime`.
+    starts : int
+        How many starts the trajectory was tracked from (1 unless the rest posture's run
+        failed).
+    total_seconds : float
+        Wall-clock time of the whole solve, every start included, s.
     """
 
     joints: FloatArray
@@ -175,6 +214,8 @@ class IKResult:
     iterations: NDArray[np.int64]
     seconds: FloatArray
     time_scaling: FloatArray
+    starts: int
+    total_seconds: float
 
 
 def _check_stamps(timestamps: ArrayLike, m: int | None = None) -> FloatArray:
@@ -285,8 +326,11 @@ class _Solver:
         self.tasks = [self.frame, self.posture]
         self.config_limit = mink.ConfigurationLimit(model, gain=options.limit_gain)
         velocities = dict(zip(robot.joint_names, robot.velocity_limits.tolist(), strict=True))
-        self.velocity_limit = mink.VelocityLimit(model, velocities)
-        self.limits = [self.config_limit, self.velocity_limit]
+        # tracking: a step between two stamps keeps the velocity limits (applied with the
+        # step's own dt); free: iterations of unit dt, each joint moving at most max_step
+        self.tracking = [self.config_limit, mink.VelocityLimit(model, velocities)]
+        steps = dict.fromkeys(robot.joint_names, options.max_step)
+        self.free = [self.config_limit, mink.VelocityLimit(model, steps)]
         self.pos_goal = options.position_tolerance * options.refine
         self.ang_goal = math.radians(options.orientation_tolerance_deg) * options.refine
 
@@ -300,9 +344,12 @@ class _Solver:
         cos = (np.trace(R.T @ T_base_tcp.rotation[0]) - 1.0) / 2.0
         return dp, float(math.acos(min(1.0, max(-1.0, cos))))
 
-    def iterate(self, T_base_tcp: SE3, dt: float, cap: int) -> tuple[int, float, float]:
-        """Up to ``cap`` IK iterations towards the target (set beforehand); returns the count
-        and the errors left."""
+    def iterate(self, T_base_tcp: SE3, dt: float | None, cap: int) -> tuple[int, float, float]:
+        """Up to ``cap`` IK iterations towards the target (set beforehand), each within the
+        velocity limits over ``dt`` or, for ``dt`` None, within ``max_step``; returns the
+        count and the errors left."""
+        limits = self.free if dt is None else self.tracking
+        dt = 1.0 if dt is None else dt
         dp, da = self.errors(T_base_tcp)
         k = 0
         while k < cap and (dp > self.pos_goal or da > self.ang_goal):
@@ -311,7 +358,7 @@ class _Solver:
                 self.tasks,
                 dt,
                 self.options.solver,
-                limits=self.limits,
+                limits=limits,
             )
             self.configuration.integrate_inplace(velocity, dt)
             dp, da = self.errors(T_base_tcp)
@@ -333,6 +380,91 @@ class _Solver:
         return np.array(self.configuration.q[self.robot.qpos_indices], dtype=np.float64)
 
 
+@dataclass
+class _Run:
+    """One tracking of a trajectory from one start; poses from ``failed`` on are unsolved."""
+
+    start: FloatArray
+    joints: FloatArray
+    position_error: FloatArray
+    angle_error: FloatArray
+    iterations: NDArray[np.int64]
+    seconds: FloatArray
+    failed: int | None  # the first pose not reached, None when all were
+
+    def worse_than(self, other: _Run, pos_tol: float, ang_tol: float) -> bool:
+        """Did this run stop earlier than ``other``, or at the same pose farther from it?"""
+        m = len(self.joints)
+        a = m if self.failed is None else self.failed
+        b = m if other.failed is None else other.failed
+        if a != b:
+            return a < b
+        if a == m:
+            return False
+        score = self.position_error[a] / pos_tol + self.angle_error[a] / ang_tol
+        return bool(score > other.position_error[a] / pos_tol + other.angle_error[a] / ang_tol)
+
+
+def _track(
+    solver: _Solver,
+    t: FloatArray,
+    targets: SE3,
+    start: FloatArray,
+    stop_at_failure: bool,
+) -> _Run:
+    """Follow the targets continuously from the joints ``start``: the first pose with the
+    trust-region steps, each next one from the previous pose's joints."""
+    opts = solver.options
+    m, n = len(t), solver.robot.n_joints
+    run = _Run(
+        start=start,
+        joints=np.full((m, n), np.nan),
+        position_error=np.full(m, np.inf),
+        angle_error=np.full(m, np.inf),
+        iterations=np.zeros(m, dtype=np.int64),
+        seconds=np.zeros(m),
+        failed=None,
+    )
+    pos_tol = opts.position_tolerance
+    ang_tol = math.radians(opts.orientation_tolerance_deg)
+    solver.start(start)
+    for k in range(m):
+        tick = time.perf_counter()
+        target = targets[k]
+        solver.set_target(target)
+        if k == 0:
+            its, dp, da = solver.iterate(target, None, opts.extra_iterations)
+        else:
+            its, dp, da = solver.iterate(target, float(t[k] - t[k - 1]), opts.max_iterations)
+            if dp > pos_tol or da > ang_tol:
+                more, dp, da = solver.iterate(target, None, opts.extra_iterations)
+                its += more
+        run.joints[k] = solver.q
+        run.position_error[k], run.angle_error[k] = dp, da
+        run.iterations[k] = its
+        run.seconds[k] = time.perf_counter() - tick
+        if (dp > pos_tol or da > ang_tol) and run.failed is None:
+            run.failed = k
+            if stop_at_failure:
+                break
+    return run
+
+
+def _start_for(
+    solver: _Solver, t: FloatArray, targets: SE3, failed: int, q_random: FloatArray
+) -> FloatArray:
+    """A start for the next tracking after one that stopped at pose ``failed``: the pose is
+    solved from ``q_random`` and the trajectory tracked backwards from there to its first
+    pose, whose joints are returned, so that the next run is in a configuration that reaches
+    the pose it had failed. ``q_random`` itself if that backward run fails too."""
+    if failed == 0:
+        return q_random
+    back = _track(solver, -t[failed::-1], targets[failed::-1], q_random, stop_at_failure=True)
+    if back.failed is not None:
+        return q_random
+    return back.joints[-1]
+
+
 def solve_trajectory(
     robot: Robot,
     timestamps: ArrayLike,
@@ -343,6 +475,14 @@ def solve_trajectory(
     source: str | None = None,
 ) -> IKResult:
     """Joint trajectory that moves the TCP along a trajectory, continuously.
+
+    The trajectory is tracked from the rest posture (or ``start``). Continuous tracking can
+    run a joint into its limit where the path needed the arm's other configuration (a wrist
+    turned the other way at the start): if a pose is not reached, that pose is solved from a
+    random joint vector and the trajectory tracked backwards from it to its first pose, which
+    gives the start of the next run (the random joints themselves if the backward run fails).
+    Up to ``options.restarts`` runs more; the first that reaches every pose is kept. A pose
+    that no run reaches is out of reach; the run that went farthest names it.
 
     Parameters
     ----------
@@ -375,94 +515,84 @@ def solve_trajectory(
         raise ValueError(f"{m} stamps but {len(T_world_tcp)} poses")
     targets = robot.base_pose.inv() @ T_world_tcp  # T_base_tcp
     solver = _Solver(robot, opts)
-    n = robot.n_joints
-    joints = np.empty((m, n))
-    pos_err = np.empty(m)
-    ang_err = np.empty(m)
-    iterations = np.zeros(m, dtype=np.int64)
-    seconds = np.empty(m)
     pos_tol = opts.position_tolerance
     ang_tol = math.radians(opts.orientation_tolerance_deg)
     rng = np.random.default_rng(opts.seed)
     lo, hi = robot.position_limits.T
-    for k in range(m):
-        tick = time.perf_counter()
-        target = targets[k]
-        solver.set_target(target)
-        if k == 0:
-            starts = [robot.rest if start is None else np.asarray(start, dtype=np.float64)]
-            best: tuple[float, float, FloatArray] | None = None
-            used = 0
-            for attempt in range(opts.restarts + 1):
-                if attempt > 0:
-                    starts.append(rng.uniform(lo, hi))
-                solver.start(np.clip(starts[attempt], lo, hi))
-                its, dp, da = solver.iterate(target, opts.free_dt, opts.extra_iterations)
-                used += its
-                score = dp / pos_tol + da / ang_tol
-                if best is None or score < best[0] / pos_tol + best[1] / ang_tol:
-                    best = (dp, da, solver.q)
-                if dp <= pos_tol and da <= ang_tol:
-                    break
-                log.debug("first pose not reached from start %d (%.4f m left)", attempt, dp)
-            assert best is not None
-            if not (best[0] <= pos_tol and best[1] <= ang_tol):
-                solver.start(best[2])
-            dp, da = best[0], best[1]
-            its = used
-        else:
-            dt = float(t[k] - t[k - 1])
-            its, dp, da = solver.iterate(target, dt, opts.max_iterations)
-            if dp > pos_tol or da > ang_tol:
-                more, dp, da = solver.iterate(target, opts.free_dt, opts.extra_iterations)
-                its += more
-        joints[k] = solver.q
-        pos_err[k], ang_err[k] = dp, math.degrees(da)
-        iterations[k] = its
-        seconds[k] = time.perf_counter() - tick
+    tick = time.perf_counter()
+    first = robot.rest if start is None else np.asarray(start, dtype=np.float64)
+    best: _Run | None = None
+    attempts = 0
+    q0 = np.clip(first, lo, hi)
+    first_tries = retracks = 0
+    while True:
+        run = _track(solver, t, targets, q0, stop_at_failure=True)
+        attempts += 1
+        if best is None or best.worse_than(run, pos_tol, ang_tol):
+            best = run
+        if run.failed is None:
+            break
         log.debug(
-            "IK pose %d (t = %r s): %d iterations, %.2f ms, %.2f mm, %.3f deg",
-            k,
-            float(t[k]),
-            its,
-            1e3 * seconds[k],
-            1e3 * dp,
-            math.degrees(da),
+            "IK from start %d stopped at pose %d (%.4f m left)",
+            attempts,
+            run.failed,
+            run.position_error[run.failed],
         )
-        if opts.raise_unreachable and (dp > pos_tol or da > ang_tol):
-            raise Unreachable(
-                float(t[k]), k, dp, math.degrees(da), source, opts.orientation_tolerance_deg
+        if run.failed == 0:
+            first_tries += 1
+            if first_tries >= opts.first_pose_starts:
+                break
+            q0 = rng.uniform(lo, hi)
+        else:
+            retracks += 1
+            if retracks > opts.restarts:
+                break
+            q0 = _start_for(solver, t, targets, run.failed, rng.uniform(lo, hi))
+    assert best is not None
+    if best.failed is not None:
+        k = best.failed
+        if opts.raise_unreachable:
+            q = best.joints[k]
+            near = np.minimum(q - lo, hi - q) < LIMIT_MARGIN
+            alone = k > 0 and any(
+                _track(solver, t[k : k + 1], targets[k], q, stop_at_failure=True).failed is None
+                for q in (rng.uniform(lo, hi) for _ in range(opts.first_pose_starts))
             )
-    converged = (pos_err <= pos_tol) & (ang_err <= opts.orientation_tolerance_deg)
-    scaling = time_scaling(t, joints, robot.velocity_limits)
+            raise Unreachable(
+                float(t[k]),
+                k,
+                float(best.position_error[k]),
+                math.degrees(best.angle_error[k]),
+                source,
+                opts.orientation_tolerance_deg,
+                at_limits=tuple(n for n, hit in zip(robot.joint_names, near, strict=True) if hit),
+                alone=alone,
+            )
+        best = _track(solver, t, targets, best.start, stop_at_failure=False)
+    total = time.perf_counter() - tick
+    ang_err = np.degrees(best.angle_error)
+    converged = (best.position_error <= pos_tol) & (best.angle_error <= ang_tol)
+    scaling = time_scaling(t, best.joints, robot.velocity_limits)
     log.info(
-        "IK of %d poses: %.2f ms per pose (max %.2f ms), %.1f iterations per pose, "
+        "IK of %d poses: %.2f ms per pose over %d start(s), %.1f iterations per pose, "
         "largest error %.2f mm / %.3f deg",
         m,
-        1e3 * float(np.mean(seconds)),
-        1e3 * float(np.max(seconds)),
-        float(np.mean(iterations)),
-        1e3 * float(np.max(pos_err)),
+        1e3 * total / m,
+        attempts,
+        float(np.mean(best.iterations)),
+        1e3 * float(np.max(best.position_error)),
         float(np.max(ang_err)),
     )
-    if len(scaling) and float(np.max(scaling)) > 1.0:
-        k = int(np.argmax(scaling))
-        log.warning(
-            "%d of %d steps exceed the joint velocity limits, at most %.3gx (t = %r s): "
-            "retime the trajectory",
-            int(np.count_nonzero(scaling > 1.0)),
-            len(scaling),
-            float(scaling[k]),
-            float(t[k + 1]),
-        )
     return IKResult(
-        joints=joints,
-        position_error=pos_err,
+        joints=best.joints,
+        position_error=best.position_error,
         orientation_error_deg=ang_err,
         converged=converged,
-        iterations=iterations,
-        seconds=seconds,
+        iterations=best.iterations,
+        seconds=best.seconds,
         time_scaling=scaling,
+        starts=attempts,
+        total_seconds=total,
     )
 
 
@@ -508,7 +638,7 @@ def joint_trajectory(
     log.info(
         "IK: %d poses, %.2f ms per pose, largest TCP error %.2f mm and %.2f deg",
         len(stamps),
-        1e3 * float(np.mean(ik.seconds)),
+        1e3 * ik.total_seconds / len(stamps),
         1e3 * float(ik.position_error.max()),
         float(ik.orientation_error_deg.max()),
     )

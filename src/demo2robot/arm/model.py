@@ -22,7 +22,8 @@ Choices (see :func:`load_robot`):
   gets ``[-2 pi, 2 pi]``, written into the model so that the IK enforces it too. A slide joint
   without a range is an error.
 * Rest posture (the IK's posture target and first start): Franka's "ready" pose for the
-  ``panda``; for other arms the ``rest`` keyword, or zero clipped into each joint's range.
+  ``panda``; for other arms the ``rest`` keyword, else an MJCF's keyframe ``home`` (or its
+  first keyframe), else zero clipped into each joint's range.
 """
 
 from __future__ import annotations
@@ -100,6 +101,8 @@ UNLIMITED_HINGE_RANGE = (-2 * math.pi, 2 * math.pi)
 #: names of the sites this module adds to a model
 FLANGE_SITE = "flange"
 TCP_SITE = "tcp"
+#: the keyframe of a user's MJCF taken as the rest posture (else its first keyframe)
+HOME_KEY = "home"
 
 
 @dataclass(frozen=True, eq=False)
@@ -463,8 +466,9 @@ def load_robot(
         rad/s (m/s); overrides the file's limits (a mapping overrides the joints it names).
         Required for an MJCF arm, which has no velocity limits of its own.
     rest : array-like, shape (n,), optional
-        Rest posture; default Franka's "ready" pose for ``panda``, else zero clipped into
-        the joint ranges.
+        Rest posture, where the IK starts and what its posture task tends to; default
+        Franka's "ready" pose for ``panda``, an MJCF's keyframe named ``home`` (else its
+        first keyframe), else zero clipped into the joint ranges.
     gripper_geoms : bool, optional
         Add the gripper's boxes as collision geoms on the flange's body (default: True for
         ``panda``, False for a user's arm, which may carry its own hand).
@@ -559,8 +563,17 @@ def load_robot(
     velocity = _velocity_vector(velocity_limits, names, from_file, source, kind)
     ids = [model.joint(name).id for name in names]
     limits = np.array(model.jnt_range[ids], dtype=np.float64)
+    qpos_indices = np.array(model.jnt_qposadr[ids], dtype=np.intp)
     if rest is None:
-        rest_q = np.array(PANDA_READY) if source == PANDA else np.clip(0.0, *limits.T)
+        if source == PANDA:
+            rest_q = np.array(PANDA_READY)
+        elif model.nkey:
+            keys = [model.key(i).name for i in range(model.nkey)]
+            key = keys.index(HOME_KEY) if HOME_KEY in keys else 0
+            rest_q = np.clip(model.key_qpos[key][qpos_indices], *limits.T)
+            log.debug("rest posture from the keyframe %r", keys[key] or key)
+        else:
+            rest_q = np.clip(0.0, *limits.T)
     else:
         rest_q = np.asarray(rest, dtype=np.float64).reshape(-1)
         if rest_q.shape != (len(names),):
@@ -578,7 +591,7 @@ def load_robot(
         source=source,
         gripper=spec_gripper.name,
         rest=rest_q,
-        qpos_indices=np.array(model.jnt_qposadr[ids], dtype=np.intp),
+        qpos_indices=qpos_indices,
         dof_indices=np.array(model.jnt_dofadr[ids], dtype=np.intp),
         tcp_site=tcp_name,
     )
