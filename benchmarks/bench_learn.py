@@ -33,7 +33,7 @@ import numpy as np
 from demo2robot.grasp import object_from_mesh
 from demo2robot.pipeline import learn
 from demo2robot.sim import TASKS, write_demonstrations
-from demo2robot.sim.meshes import object_mesh
+from demo2robot.sim.knowledge import given_mesh
 
 TARGET_SECONDS = 3.0
 
@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         geometry, folders = write_demonstrations(
             args.task, tmp, range(args.demos), duration=args.duration
         )
-        mesh = object_mesh(geometry)
+        mesh = given_mesh(geometry)
         learn(folders[:1] * 2, object_from_mesh(mesh), "pr2")  # warm-up
         best: dict[str, float] | None = None
         for _ in range(args.repeat):

@@ -28,6 +28,7 @@ from demo2robot.sim import (
     simulate,
     write_demonstration,
 )
+from demo2robot.sim.human import grasp_style
 
 FAST = settings(max_examples=25, deadline=None)
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
@@ -187,7 +188,7 @@ def test_grasp_is_constant_during_manipulation(task: str, seed: int) -> None:
     # grasp of a handle, close for a wide grasp with the palm on the object.
     handle = demo.geometry.handle_frame()
     offset = np.linalg.norm(demo.grasp.translation - handle.translation)
-    lo, hi = demo.geometry.hand_grasp.offset
+    lo, hi = grasp_style(demo.geometry).offset
     assert lo - 1e-9 <= offset <= hi + 1e-9
     assert (handle.inv() @ demo.grasp).rotation_angle()[0] > np.deg2rad(10)
 

@@ -8,8 +8,9 @@ from typer.testing import CliRunner
 
 from demo2robot import experiments
 from demo2robot.cli import app
-from demo2robot.experiments import ExperimentOptions, perception_errors, run_experiments
+from demo2robot.experiments import ExperimentOptions, run_experiments
 from demo2robot.grasp import load_gripper
+from demo2robot.sim.knowledge import perception_errors
 
 
 def test_quick_experiment_writes_the_report(tmp_path):
@@ -63,7 +64,7 @@ def test_an_interrupted_run_resumes_from_its_finished_parts(tmp_path, monkeypatc
 
     monkeypatch.setattr(experiments, "learn", counting_learn)
     second = run_experiments(options, work=work)
-    assert calls == [{"corrected": False, "adapted": False}]
+    assert calls == [{"corrected": False, "adapted": False, "grasp": None}]
     # the same results; the time is the work of every part, the resumed ones' included
     seconds = first.pop("seconds"), second.pop("seconds")
     assert second == first
@@ -89,11 +90,12 @@ def test_a_progress_folder_of_other_options_is_emptied(tmp_path):
 
 def test_perception_errors_are_the_trackers_noise_averaged_over_a_second():
     options = ExperimentOptions(executions=200)
-    errors = perception_errors(options)
+    errors = perception_errors(options.executions, options.look_frames, options.seed)
     # 1.5 mm per axis over 30 frames: about 0.27 mm per axis
     spread = errors.translation.std(axis=0)
     assert np.all((0.2e-3 < spread) & (spread < 0.35e-3))
-    np.testing.assert_array_equal(perception_errors(options).translation, errors.translation)
+    again = perception_errors(options.executions, options.look_frames, options.seed)
+    np.testing.assert_array_equal(again.translation, errors.translation)
 
 
 @pytest.mark.parametrize(

@@ -547,7 +547,7 @@ def demonstrate_cmd(
     the experiments learn from."""
     from demo2robot.io.outputs import atomic_directory
     from demo2robot.sim import TASKS, simulate, write_demonstrations
-    from demo2robot.sim.meshes import object_mesh
+    from demo2robot.sim.knowledge import given_mesh
 
     if task not in TASKS:
         raise InputError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
@@ -564,7 +564,7 @@ def demonstrate_cmd(
             raise InputError(f"--hand-gap {hand_gap:g} s does not fit seed {k}: {exc}") from None
     with atomic_directory(out) as tmp:
         write_demonstrations(task, tmp, seeds, hand_gap=hand_gap or None)
-        object_mesh(geometry).export(tmp / f"{task}.stl")
+        given_mesh(geometry).export(tmp / f"{task}.stl")
     typer.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
 
 

@@ -16,7 +16,7 @@ from demo2robot.io import read_trajectory
 from demo2robot.pipeline import CorrectedDemonstration
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.segment import LABELS, MANIPULATION, Segmentation, runs
-from demo2robot.sim.demonstrator import DoorGeometry
+from demo2robot.sim.tasks import DoorGeometry
 from demo2robot.trajectory import Trajectory
 
 

@@ -21,7 +21,7 @@ from demo2robot.motion import write_model
 from demo2robot.pipeline import LearnedTask, learn
 from demo2robot.se3 import SE3
 from demo2robot.sim import DoorGeometry, simulate, write_demonstration
-from demo2robot.sim.meshes import object_mesh
+from demo2robot.sim.knowledge import given_mesh
 
 #: the seed the bundled demonstration was simulated with, and those of the extra ones
 EXAMPLE_SEED, EXTRA_SEEDS = 0, (1, 2)
@@ -57,7 +57,7 @@ def learn_example(folder: Path) -> ExampleRun:
         dirs.append(demos / f"door{seed}")
         dirs[-1].mkdir(parents=True)
         write_demonstration(simulate("door", seed, geometry=geometry), dirs[-1])
-    mesh = object_mesh(geometry)
+    mesh = given_mesh(geometry)
     mesh.export(folder / "door.stl")
     learned = learn(dirs, folder / "door.stl", "pr2")
     write_model(folder / "model.json", learned.model)

@@ -14,9 +14,12 @@ standing at varied poses, the robot seeing the object's start pose through its t
   tasks whose motion a mechanism constrains (door, drawer, slide).
 
 Every method sees the same demonstrations, the same object poses, the same perception noise
-and the same physics. Each finished unit of work (a method's executions on a task, a cell of
-Table I) is saved to a progress folder as it completes, so that an interrupted run resumes
-where it stopped.
+and the same physics. The robot's side is one function, :func:`learn_and_plan`, handed only
+what a robot would have: the tracker's files, the given mesh and the perceived start poses
+(:mod:`demo2robot.sim.knowledge`); the world's geometry, the scene's placements and the
+physics stay on the other side (``tests/test_rooms.py`` checks this). Each finished unit of
+work (a method's executions on a task, a cell of Table I) is saved to a progress folder as it
+completes, so that an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -42,10 +45,10 @@ from demo2robot.grasp import GripperSpec, ObjectModel, load_gripper, object_from
 from demo2robot.io.outputs import grasp_record, pose_from_record
 from demo2robot.io.tum import read_trajectory
 from demo2robot.pipeline import LearnedTask, learn
+from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3
 from demo2robot.sim import TASKS, Geometry, TrackerOptions, moved, write_demonstrations
-from demo2robot.sim.demonstrator import perturb
-from demo2robot.sim.meshes import object_mesh
+from demo2robot.sim.knowledge import given_mesh, perceived_poses, perception_errors
 from demo2robot.sim.physics import (
     Execution,
     build_scene,
@@ -141,20 +144,6 @@ def placements(options: ExperimentOptions, about: np.ndarray) -> list[SE3]:
     return out
 
 
-def perception_errors(options: ExperimentOptions, tracker: TrackerOptions | None = None) -> SE3:
-    """How wrong the robot sees the object's start pose in each execution: the mean of
-    ``options.look_frames`` measurements by the demonstrations' object tracker
-    (:func:`demo2robot.sim.demonstrator.perturb`), seeded, the same for every method."""
-    t = tracker or TrackerOptions()
-    rng = np.random.default_rng([options.seed, 11])
-    k = options.look_frames
-    errors = [
-        mean_pose(perturb(rng, SE3.identity(k), t.object_noise_m, t.object_noise_rad))
-        for _ in range(options.executions)
-    ]
-    return SE3.concatenate(errors)
-
-
 @dataclass(frozen=True)
 class Trial:
     """One execution."""
@@ -187,37 +176,94 @@ def _trial(run: Execution, options: ExperimentOptions, success: bool, travel: fl
 
 @dataclass
 class _Task:
-    """One task's object and what its methods share."""
+    """One task: its world and what its robot is given, shared by its methods.
+
+    ``geometry`` and ``where`` (the scene's placements in the executions) are the world's;
+    the robot's side (:func:`learn_and_plan`) is handed only ``folders`` (the tracker's files
+    of the demonstrations), ``model`` (the given mesh) and ``perceived`` (the object's start
+    pose before each execution as the robot sees it), both from :mod:`demo2robot.sim.knowledge`.
+    """
 
     name: str
     geometry: Geometry
+    where: list[SE3]
     folders: list[Path]
     model: ObjectModel
-    where: list[SE3]
-    seen: SE3
+    perceived: SE3
+
+
+def learn_and_plan(
+    folders: Sequence[Path],
+    mesh: ObjectModel,
+    perceived: SE3,
+    spec: GripperSpec,
+    *,
+    corrected: bool = True,
+    adapted: bool = True,
+    grasp: SE3 | None = None,
+) -> tuple[LearnedTask, list[RobotTrajectory]]:
+    """The robot's side of the experiments: learn a task and plan its executions.
+
+    It is handed what a real robot would have, and nothing of the simulated world: the raw
+    demonstration folders (the tracker's files), the object's mesh as it is given
+    (:func:`demo2robot.sim.knowledge.given_mesh`), the object's start pose before each
+    execution as it perceives it (:func:`demo2robot.sim.knowledge.perceived_poses`) and its
+    own gripper. ``corrected``, ``adapted`` and ``grasp`` choose the method
+    (:func:`demo2robot.pipeline.learn`).
+
+    Parameters
+    ----------
+    folders : sequence of Path
+        Demonstration folders (``hand.tum``, ``object.tum``).
+    mesh : ObjectModel
+        The given mesh, loaded for grasp adaption.
+    perceived : SE3
+        ``T_world_object`` as perceived before each execution, one per plan.
+    spec : GripperSpec
+
+    Returns
+    -------
+    learned : LearnedTask
+    plans : list of RobotTrajectory
+        The motion generated for each perceived pose, in order.
+    """
+    learned = learn(folders, mesh, spec, corrected=corrected, adapted=adapted, grasp=grasp)
+    return learned, [learned.model.generate(perceived[i]) for i in range(len(perceived))]
 
 
 def _run(
-    learned: LearnedTask,
     task: _Task,
     spec: GripperSpec,
     options: ExperimentOptions,
     executions: int,
     done: Callable[[], None],
     snapshot: Callable[[Geometry], Callable[[float, Any, Any], None] | None] | None = None,
-) -> list[Trial]:
+    *,
+    corrected: bool = True,
+    adapted: bool = True,
+    grasp: SE3 | None = None,
+) -> tuple[LearnedTask, list[Trial]]:
+    """A method on a task: the robot learns and plans (:func:`learn_and_plan`), then each
+    plan is executed in the world, the scene at its placement."""
+    learned, plans = learn_and_plan(
+        task.folders,
+        task.model,
+        task.perceived[:executions],
+        spec,
+        corrected=corrected,
+        adapted=adapted,
+        grasp=grasp,
+    )
     trials = []
-    start = task.geometry.pose_at([0.0])
-    for i, placement in enumerate(task.where[:executions]):
+    for i, (placement, traj) in enumerate(zip(task.where[:executions], plans, strict=True)):
         scene_geometry = moved(task.geometry, placement)
-        traj = learned.model.generate(placement @ start @ task.seen[i])
         scene = build_scene(scene_geometry, spec, traj.tcp[0])
         observe = snapshot(scene_geometry) if snapshot is not None and i == 0 else None
         run = execute(scene, traj, spec, observe=observe)
         travel = run.travel / scene.demonstrated_travel if scene.joint else 0.0
         trials.append(_trial(run, options, succeeded(run, scene), travel))
         done()
-    return trials
+    return learned, trials
 
 
 class Checkpoint:
@@ -400,15 +446,12 @@ def run_experiments(
             geometry, folders = write_demonstrations(
                 name, Path(tmp) / name, seeds, hand_gap=opt.hand_gap
             )
-            centre = geometry.pose_at([0.0]).translation[0]
-            task = tasks[name] = _Task(
-                name,
-                geometry,
-                folders,
-                object_from_mesh(object_mesh(geometry), name=name),
-                placements(opt, centre),
-                perception_errors(opt),
-            )
+            start = geometry.pose_at([0.0])
+            model = object_from_mesh(given_mesh(geometry), name=name)
+            where = placements(opt, start.translation[0])
+            errors = perception_errors(opt.executions, opt.look_frames, opt.seed)
+            seen = perceived_poses([placement @ start for placement in where], errors)
+            task = tasks[name] = _Task(name, geometry, where, folders, model, seen)
             trials[name] = {}
             for method, corrected, adapted in _methods(name):
 
@@ -416,11 +459,12 @@ def run_experiments(
                     task: _Task = task, method: str = method, c: bool = corrected, a: bool = adapted
                 ) -> dict[str, Any]:
                     say(f"{task.name}: {method}", finished[0])
-                    learned = learn(task.folders, task.model, spec, corrected=c, adapted=a)
                     ours = method == "adapted"
                     shots = _Snapshots(task.name, work) if ours and opt.snapshots and work else None
                     observer = shots.observer if shots is not None else None
-                    runs = _run(learned, task, spec, opt, opt.executions, done, observer)
+                    learned, runs = _run(
+                        task, spec, opt, opt.executions, done, observer, corrected=c, adapted=a
+                    )
                     record: dict[str, Any] = {
                         "method": method,
                         "trials": [dataclasses.asdict(t) for t in runs],
@@ -457,8 +501,8 @@ def run_experiments(
                 def cell(task: _Task = task, source: str = source, offset: SE3 = offset) -> Any:
                     say(f"{task.name}: grasp of {source}", finished[0])
                     fixed = hands[task.name] @ offset  # this task's hand, that offset
-                    learned = learn(task.folders, task.model, spec, grasp=fixed)
-                    return dataclasses.asdict(_run(learned, task, spec, opt, 1, done)[0])
+                    _, runs = _run(task, spec, opt, 1, done, grasp=fixed)
+                    return dataclasses.asdict(runs[0])
 
                 cross[name][source] = unit(
                     f"{name}-grasp-{source}", 1, False, cell, lambda saved: bool(saved["success"])

@@ -1,22 +1,32 @@
-"""Simulation: a simulated human demonstrator seen by a robot's trackers, and the tasks' scenes."""
+"""Simulation: a simulated human demonstrator seen by a robot's trackers, and the tasks' scenes.
+
+The simulation is kept in rooms (``DESIGN.md``, "The simulation's rooms"), so that what the
+robot knows differs from what the world is: :mod:`~demo2robot.sim.tasks` (the five worlds' true
+geometry and physical parameters), :mod:`~demo2robot.sim.human` (how a person grasps and moves),
+:mod:`~demo2robot.sim.tracker` (what the cameras report), :mod:`~demo2robot.sim.knowledge` (what
+the robot is given: the object's mesh, its perceived start pose) and
+:mod:`~demo2robot.sim.physics` (scenes and execution). :mod:`~demo2robot.sim.demonstrator` puts
+the world, the person and the trackers together into a :class:`Demonstration`.
+"""
 
 from demo2robot.sim.demonstrator import (
-    TASKS,
     TRUTH_RATE_HZ,
-    BowlGeometry,
-    CerealGeometry,
     Demonstration,
-    DoorGeometry,
-    DrawerGeometry,
-    Gap,
-    Geometry,
-    SlideGeometry,
-    TrackerOptions,
-    moved,
     simulate,
     write_demonstration,
     write_demonstrations,
 )
+from demo2robot.sim.tasks import (
+    TASKS,
+    BowlGeometry,
+    CerealGeometry,
+    DoorGeometry,
+    DrawerGeometry,
+    Geometry,
+    SlideGeometry,
+    moved,
+)
+from demo2robot.sim.tracker import Gap, TrackerOptions
 
 __all__ = [
     "TASKS",

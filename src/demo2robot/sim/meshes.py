@@ -1,11 +1,14 @@
 """The simulated tasks' objects and furniture as primitives, and the objects as triangle meshes.
 
-The demonstrator (:mod:`demo2robot.sim.demonstrator`) describes each scene by numbers; grasp
-adaption needs the object's surface and physics needs its shape. Both are built from one list of
-primitives per object (:func:`object_parts`), in its tracked object frame: the door panel and the
+The world (:mod:`demo2robot.sim.tasks`) describes each scene by numbers; grasp adaption needs
+the object's surface and physics needs its shape. Both are built from one list of primitives
+per object (:func:`object_parts`), in its tracked object frame: the door panel and the
 sliding door with a vertical handle bar on two posts, the drawer body with its horizontal bar, the
 cereal box, the bowl (a flat bottom and a ring of wall plates). :func:`furniture` gives what the
 carried objects stand on, in the world frame: the table, the shelf, the open drawer.
+
+These are the world's true shapes; the robot is handed a mesh only through
+:func:`demo2robot.sim.knowledge.given_mesh`.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import trimesh
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from demo2robot.sim.demonstrator import (
+from demo2robot.sim.tasks import (
     BowlGeometry,
     CerealGeometry,
     DoorGeometry,

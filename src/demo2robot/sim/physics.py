@@ -7,7 +7,8 @@ equality, one force-limited position actuator), as a real parallel gripper's are
 hang on their articulation (a door on a damped hinge, a drawer or a sliding door on a damped
 slide) with friction, so that a motion that fights the constraint meets resistance; the carried
 objects (the cereal box, the bowl) stand free on a table, with a shelf or an open drawer as
-their target.
+their target. The objects' masses and their articulations' ranges, damping and friction are
+the world's (:mod:`demo2robot.sim.tasks`), like their geometry.
 
 All MuJoCo conventions live in :mod:`demo2robot.sim.mujoco_adapter`.
 """
@@ -25,14 +26,6 @@ from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.sim import mujoco_adapter as mj
-from demo2robot.sim.demonstrator import (
-    BowlGeometry,
-    CerealGeometry,
-    DoorGeometry,
-    DrawerGeometry,
-    Geometry,
-    SlideGeometry,
-)
 from demo2robot.sim.meshes import (
     Box,
     Parts,
@@ -41,6 +34,15 @@ from demo2robot.sim.meshes import (
     furniture,
     object_parts,
     target_region,
+)
+from demo2robot.sim.tasks import (
+    Articulation,
+    BowlGeometry,
+    CerealGeometry,
+    DoorGeometry,
+    DrawerGeometry,
+    Geometry,
+    SlideGeometry,
 )
 
 FloatArray = NDArray[np.float64]
@@ -90,14 +92,6 @@ class Scene:
     target: Box | None = None
 
 
-#: masses of the objects, kg
-MASS = {
-    "door_panel": 4.0,
-    "drawer_body": 3.0,
-    "slide_panel": 3.0,
-    "cereal_box": 0.4,
-    "bowl": 0.3,
-}
 #: how far (m) above or below its demonstrated final height a placed object may rest
 TARGET_HEIGHT_TOLERANCE = 0.02
 #: a placed object counts as upright within this tilt, radians
@@ -148,10 +142,11 @@ def _volume(p: Primitive) -> float:
     return float(np.prod(2 * p.half))
 
 
-def _object_geoms(parts: Parts, offset: SE3) -> str:
+def _object_geoms(parts: Parts, offset: SE3, mass: float) -> str:
     """An object's primitives (:func:`demo2robot.sim.meshes.object_parts`) as the geoms of a
-    body whose frame has the object frame at ``offset``, of uniform density."""
-    density = MASS[parts.name] / sum(_volume(p) for p in parts.primitives)
+    body whose frame has the object frame at ``offset``, of uniform density, ``mass`` kg in
+    all."""
+    density = mass / sum(_volume(p) for p in parts.primitives)
     return "\n      ".join(_geom(p, offset, f'density="{density:.6g}"') for p in parts.primitives)
 
 
@@ -206,14 +201,15 @@ _TENDON = """
     </fixed>
   </tendon>"""
 
-#: the articulations: damped, with dry friction, so that a motion fighting them meets resistance
-_HINGE = (
-    '<joint name="hinge" type="hinge" axis="0 0 1" range="-0.05 2.0" damping="1.5" '
-    'frictionloss="0.4"/>'
-)
-_SLIDE = (
-    '<joint name="slide" type="slide" axis="1 0 0" range="-0.01 0.6" damping="8" frictionloss="2"/>'
-)
+
+def _joint(a: Articulation) -> str:
+    """An articulation (:mod:`demo2robot.sim.tasks`) as the MJCF joint of the object's body."""
+    axis = " ".join(f"{v:.6g}" for v in a.axis)
+    lo, hi = a.range
+    return (
+        f'<joint name="{a.joint}" type="{a.joint}" axis="{axis}" range="{lo:.6g} {hi:.6g}" '
+        f'damping="{a.damping:.6g}" frictionloss="{a.friction:.6g}"/>'
+    )
 
 
 def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
@@ -222,10 +218,12 @@ def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
     if isinstance(geometry, DoorGeometry):
         g = geometry
         body = SE3.from_pos_quat(np.asarray(g.hinge_position), np.asarray(g.closed_quat_xyzw))
-        offset, joint, name, travel = g.panel_in_hinge(), _HINGE, "hinge", g.opening_angle
+        offset, travel = g.panel_in_hinge(), g.opening_angle
+        joint, name = _joint(g.articulation), g.articulation.joint
     elif isinstance(geometry, DrawerGeometry | SlideGeometry):
         body = SE3.from_pos_quat(np.asarray(geometry.closed_position), geometry.quat_xyzw)
-        offset, joint, name = _ID, _SLIDE, "slide"
+        offset = _ID
+        joint, name = _joint(geometry.articulation), geometry.articulation.joint
         travel = (
             geometry.pull_length if isinstance(geometry, DrawerGeometry) else geometry.slide_length
         )
@@ -243,7 +241,7 @@ def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
     {static}
     <body name="object" {mj.mjcf_pose(body)}>
       {joint}
-      {_object_geoms(parts, offset)}
+      {_object_geoms(parts, offset, geometry.mass)}
     </body>
     {bodies}
   </worldbody>
