@@ -46,6 +46,12 @@ def body_pose(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> SE3:
     return SE3.from_pos_quat(np.array(b.xpos), wxyz_to_xyzw(np.array(b.xquat)))
 
 
+def site_pose(data: mujoco.MjData, site: int | str) -> SE3:
+    """World pose of a site, by id or name (after ``mj_forward`` or a step), length 1."""
+    s = data.site(site)
+    return SE3(np.array(s.xmat, dtype=np.float64).reshape(3, 3), np.array(s.xpos))
+
+
 def body_position(data: mujoco.MjData, name: str) -> FloatArray:
     """World position of a body, shape (3,), a copy."""
     return np.array(data.body(name).xpos, dtype=np.float64)
