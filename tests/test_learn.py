@@ -108,3 +108,48 @@ def test_learn_and_generate_on_the_command_line(tmp_path, with_plot):
         app, ["generate", str(mesh), "--object-pose", *map(str, values), "-o", str(tmp_path / "y")]
     )
     assert bad.exit_code == 2 and "not a text file" in bad.output
+
+
+@pytest.fixture(scope="module")
+def door(tmp_path_factory):
+    geometry, dirs = demonstrations("door", tmp_path_factory.mktemp("door"), seeds=(0, 1))
+    return dirs, object_from_mesh(object_mesh(geometry))
+
+
+def test_without_adaption_the_flange_goes_where_the_hand_went(door):
+    """§VI-A's baseline: from the interpolated tracks, no grasp adaption, the gripper's own
+    frame (the flange, 8.25 cm behind the PR2's TCP along its approach) at X_h at every stamp;
+    ``hand_at="tcp"`` puts the TCP there instead."""
+    dirs, model = door
+    spec = load_gripper("pr2")
+    depth = float(spec.tcp_in_flange.translation[0, 2])
+    for hand_at, expected in (("flange", depth), ("tcp", 0.0)):
+        learned = learn(dirs, model, spec, corrected=False, adapted=False, hand_at=hand_at)
+        for demo, robot in zip(learned.demonstrations, learned.robot, strict=True):
+            hand = demo.hand.poses  # time-matched and interpolated, not corrected
+            np.testing.assert_allclose(robot.timestamps, demo.hand.timestamps)
+            offset = robot.tcp.translation - hand.translation
+            approach = hand.rotation[:, :, 2]  # the hand's z, which the gripper's takes
+            np.testing.assert_allclose(np.linalg.norm(offset, axis=1), expected, atol=1e-9)
+            np.testing.assert_allclose(np.einsum("ij,ij->i", offset, approach), expected, atol=1e-9)
+            np.testing.assert_allclose(robot.tcp.rotation, hand.rotation, atol=1e-9)
+    with pytest.raises(ValueError, match="hand_at"):
+        learn(dirs, model, spec, corrected=False, adapted=False, hand_at="palm")
+
+
+def test_interpolated_tracks_are_retargeted_by_eq_11(door):
+    """§VI-C's comparison: with grasp adaption from the interpolated tracks, the gripper
+    holds the adapted grasp on the interpolated object through the manipulation (eq. 11),
+    not the interpolated hand."""
+    dirs, model = door
+    learned = learn(dirs, model, "pr2", corrected=False, adapted=True)
+    for demo, robot in zip(learned.demonstrations, learned.robot, strict=True):
+        m = np.asarray(robot.labels) == "manipulation"
+        in_object = demo.obj.poses[m].inv() @ robot.tcp[m]
+        np.testing.assert_allclose(
+            in_object.translation,
+            learned.grasp.grasp.translation[np.zeros(int(m.sum()), dtype=int)],
+            atol=1e-9,
+        )
+        in_hand = demo.hand.poses[m].inv() @ robot.tcp[m]
+        assert np.ptp(in_hand.translation, axis=0).max() > 1e-3  # the hand moved in the grasp

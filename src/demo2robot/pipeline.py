@@ -225,17 +225,23 @@ def learn(
     corrected: bool = True,
     adapted: bool = True,
     grasp: SE3 | None = None,
+    hand_at: str = "flange",
 ) -> LearnedTask:
     """The whole chain: correct each raw demonstration (``hand.tum``, ``object.tum`` in each
     folder), adapt the grasp to the gripper on all of them, retarget, fit the motion model.
 
     ``progress`` is called with the index and folder of each demonstration once corrected.
-    The paper's baselines leave steps out: ``corrected=False`` learns from the time-matched,
-    interpolated trajectories instead of the corrected ones, the gripper moved with the
-    hand (:func:`demo2robot.retarget.follow_hand`, offset ``mean(X_G)^-1 x_g*``);
-    ``adapted=False`` uses the mean demonstrated hand pose as the grasp (the gripper goes where
-    the hand went); ``grasp`` imposes a grasp ``T_object_tcp`` (a fixed hand-to-gripper
-    offset, Table I).
+    The paper's baselines leave steps out:
+
+    * ``corrected=False`` learns from the time-matched, interpolated trajectories ``X_h``,
+      ``X_o`` instead of the corrected ones (§VI-C, Fig. 7: still retargeted by eq. 11 when
+      the grasp is adapted or imposed).
+    * ``adapted=False`` has no grasp adaption (§VI-A): the gripper's frame named by
+      ``hand_at`` is put at the hand, ``x_g = X_h``, and moved with it at every stamp
+      (:func:`demo2robot.retarget.follow_hand`). ``hand_at="flange"`` is the paper's: the
+      gripper's own frame, the flange, the frame eq. 5 compares with the hand; ``"tcp"``
+      puts the point between the fingertips there instead.
+    * ``grasp`` imposes a grasp ``T_object_tcp`` (a fixed hand-to-gripper offset, Table I).
 
     Raises
     ------
@@ -270,19 +276,25 @@ def learn(
     tracks = [(d.result.hand, d.result.obj) if corrected else (d.hand, d.obj) for d in demos]
     pairs = list(zip(tracks, labels, strict=True))
     X_G = SE3.concatenate([demonstrated_grasps(h, o, g) for (h, o), g in pairs])
+    if hand_at not in ("flange", "tcp"):
+        raise ValueError(f"hand_at must be 'flange' or 'tcp', got {hand_at!r}")
+    follows_hand = grasp is None and not adapted
     if grasp is not None:
         chosen = score_grasp(grasp, X_G, model, spec, grasp_options)
     elif adapted:
         chosen = adapt_grasp(X_G, model, spec, grasp_options)
     else:
-        chosen = score_grasp(mean_pose(X_G), X_G, model, spec, grasp_options)
+        T_hand_tcp = SE3.identity()
+        if hand_at == "flange" and spec.tcp_in_flange is not None:
+            T_hand_tcp = spec.tcp_in_flange
+        chosen = score_grasp(mean_pose(X_G) @ T_hand_tcp, X_G, model, spec, grasp_options)
     now = time.perf_counter()
     seconds["adapt"], clock = now - clock, now
-    if corrected:
-        robot = [retarget(h, o, lab, chosen.grasp) for (h, o), lab in pairs]
-    else:
+    if follows_hand:
         offset = hand_to_tcp(X_G, chosen.grasp)
         robot = [follow_hand(h, lab, offset) for (h, _), lab in pairs]
+    else:
+        robot = [retarget(h, o, lab, chosen.grasp) for (h, o), lab in pairs]
     frames = [object_frame(o.poses, lab) for (_, o), lab in pairs]
     now = time.perf_counter()
     seconds["retarget"], clock = now - clock, now
