@@ -7,15 +7,19 @@ geometry and physical parameters), :mod:`~demo2robot.sim.human` (how a person gr
 the robot is given: the object's mesh, its perceived start pose) and
 :mod:`~demo2robot.sim.physics` (scenes and execution). :mod:`~demo2robot.sim.demonstrator` puts
 the world, the person and the trackers together into a :class:`Demonstration`.
+:class:`SimToReal` holds the magnitudes of the sim-to-real gaps that the rooms draw between the
+world and the robot's view of it (:mod:`~demo2robot.sim.sim_to_real`).
 """
 
 from demo2robot.sim.demonstrator import (
     TRUTH_RATE_HZ,
     Demonstration,
+    DrawnGaps,
     simulate,
     write_demonstration,
     write_demonstrations,
 )
+from demo2robot.sim.sim_to_real import SimToReal
 from demo2robot.sim.tasks import (
     TASKS,
     BowlGeometry,
@@ -23,8 +27,11 @@ from demo2robot.sim.tasks import (
     DoorGeometry,
     DrawerGeometry,
     Geometry,
+    PhysicsParameters,
     SlideGeometry,
+    drawn_physics,
     moved,
+    true_physics,
 )
 from demo2robot.sim.tracker import Gap, TrackerOptions
 
@@ -36,12 +43,17 @@ __all__ = [
     "Demonstration",
     "DoorGeometry",
     "DrawerGeometry",
+    "DrawnGaps",
     "Gap",
     "Geometry",
+    "PhysicsParameters",
+    "SimToReal",
     "SlideGeometry",
     "TrackerOptions",
+    "drawn_physics",
     "moved",
     "simulate",
+    "true_physics",
     "write_demonstration",
     "write_demonstrations",
 ]

@@ -5,8 +5,15 @@ reaches for the object, holds it in the way that suits it (a fingertip grasp of 
 grasp with the palm on a box, a bowl by its rim), manipulates it along the world's own path
 (:mod:`demo2robot.sim.tasks`: the door turns on its hinge, the box is carried onto the shelf)
 with minimum-jerk timing, lets go and retreats to a rest. What comes out is the true motion:
-the hand's marker mount and the object at any time, and the true grasp ``T_object_hand`` (the
-marker on the back of the hand in the object's frame).
+the palm (the frame that holds the object, with a gripper's axes: +z the approach, y across
+the handle), the marker strapped on the back of the hand, and the object at any time, and the
+true grasp ``T_object_palm``.
+
+Without sim-to-real gaps (:class:`~demo2robot.sim.sim_to_real.SimToReal`) the marker is mounted
+exactly on the palm frame and the hand holds the object rigidly. With them, the marker is
+mounted turned and off the palm's origin (:func:`sample_mount`: tens of degrees about an axis
+drawn per task and recording session, re-mounted by a few degrees between demonstrations), and
+the hand slips a few millimetres on the object over the manipulation (:func:`sample_slip`).
 
 A person acts in the world, so this module knows the world's true geometry; it knows nothing of
 the trackers that watch it (:mod:`demo2robot.sim.tracker`: clocks, noise, the marker's wobble,
@@ -22,6 +29,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from demo2robot.se3 import SE3
+from demo2robot.sim.sim_to_real import SimToReal
 from demo2robot.sim.tasks import (
     BowlGeometry,
     CerealGeometry,
@@ -101,15 +109,22 @@ class Motion:
     geometry : Geometry
         The world the person acts in.
     grasp : SE3
-        ``T_object_hand``: the marker's nominal mount in the object's frame while it is held,
-        length 1.
+        ``T_object_palm``: the palm in the object's frame when the grasp is made (at the start
+        of the manipulation), length 1. Without a slip it stays so while the object is held.
     rest_start, rest_end : SE3
-        ``T_world_hand`` at rest before the reach and after the retreat, length 1 each.
+        ``T_world_palm`` at rest before the reach and after the retreat, length 1 each.
     bulge_reach, bulge_retreat : ndarray, shape (3,)
         Sideways bow of the reach and the retreat path at their middle (world frame, m).
     phases : ndarray, shape (8,)
         Boundaries (s) of: rest, reach, hold (still, holding; labelled reach), manipulation,
         hold (still, before letting go; labelled retreat), retreat, rest.
+    mount : SE3 or None
+        ``T_palm_marker``: where the hand marker sits on the palm (:func:`sample_mount`),
+        length 1; None: on the palm frame itself (the marker is the palm).
+    slip : ndarray, shape (3,), or None
+        How far the palm slips on the object over the manipulation, in the object's frame (m),
+        with a minimum-jerk profile from its start to its end (:func:`sample_slip`); None:
+        no slip.
     """
 
     geometry: Geometry
@@ -119,26 +134,47 @@ class Motion:
     bulge_reach: FloatArray
     bulge_retreat: FloatArray
     phases: FloatArray
+    mount: SE3 | None = None
+    slip: FloatArray | None = None
 
     @property
     def duration(self) -> float:
         """Length of the whole motion (s)."""
         return float(self.phases[-1])
 
+    @property
+    def marker_grasp(self) -> SE3:
+        """``T_object_marker`` when the grasp is made, length 1: the grasp as the trackers
+        see it (``T_object_hand`` of the paper's eq. 4)."""
+        return self.grasp if self.mount is None else self.grasp @ self.mount
+
+    def _progress(self, tau: FloatArray) -> FloatArray:
+        """The manipulation's minimum-jerk progress at times ``tau``: 0 before, 1 after."""
+        b = self.phases
+        return _min_jerk((tau - b[3]) / (b[4] - b[3]))
+
     def object_at(self, tau: FloatArray) -> SE3:
         """True ``T_world_object`` at times ``tau``, shape (n,): still, then moved along the
         world's path with a minimum-jerk profile during the manipulation, then still."""
-        b = self.phases
-        return self.geometry.pose_at(_min_jerk((tau - b[3]) / (b[4] - b[3])))
+        return self.geometry.pose_at(self._progress(tau))
 
-    def hand_at(self, tau: FloatArray) -> SE3:
-        """True ``T_world_hand`` (the marker's nominal mount) at times ``tau``, shape (n,):
-        reach from rest to the grasp, held, retreat to another rest."""
+    def grasp_at(self, tau: FloatArray) -> SE3:
+        """True ``T_object_palm`` at times ``tau`` while the object is held (the grasp, slipped
+        by the fraction of :attr:`slip` the manipulation has reached): length n, or 1 without
+        a slip."""
+        if self.slip is None:
+            return self.grasp
+        shift = np.outer(self._progress(np.atleast_1d(tau)), self.slip)
+        return SE3(np.broadcast_to(np.eye(3), (len(shift), 3, 3)), shift) @ self.grasp
+
+    def palm_at(self, tau: FloatArray) -> SE3:
+        """True ``T_world_palm`` at times ``tau``, shape (n,): reach from rest to the grasp,
+        held, retreat to another rest."""
         b = self.phases
-        hand = self.object_at(tau) @ self.grasp
+        hand = self.object_at(tau) @ self.grasp_at(tau)
         R, p = hand.rotation, hand.translation
         grasp_start = self.geometry.pose_at([0.0]) @ self.grasp
-        grasp_end = self.geometry.pose_at([1.0]) @ self.grasp
+        grasp_end = self.geometry.pose_at([1.0]) @ self.grasp_at(np.array([b[4]]))
         reach = tau < b[2]
         if reach.any():
             s = _min_jerk((tau[reach] - b[1]) / (b[2] - b[1]))
@@ -148,6 +184,12 @@ class Motion:
             s = _min_jerk((tau[retreat] - b[5]) / (b[6] - b[5]))
             R[retreat], p[retreat] = _pose_path(grasp_end, self.rest_end, s, self.bulge_retreat)
         return SE3(R, p)
+
+    def hand_at(self, tau: FloatArray) -> SE3:
+        """True ``T_world_marker`` at times ``tau``, shape (n,): the hand marker's mount, what
+        the hand tracker tracks (the palm itself without a :attr:`mount`)."""
+        palm = self.palm_at(tau)
+        return palm if self.mount is None else palm @ self.mount
 
 
 def _pose_path(a: SE3, b: SE3, s: FloatArray, bulge: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -166,15 +208,16 @@ def _random_unit(rng: np.random.Generator) -> FloatArray:
     return unit(rng.normal(size=3))
 
 
-#: the marker's axes in the frame its offset and roll are drawn in: z turned to point from the
+#: the palm's axes in the frame its offset and roll are drawn in: z turned to point from the
 #: back of the hand into the palm, towards the handle, as a gripper's approach axis does
 _MARKER_AXES = SE3(Rotation.from_euler("x", np.pi).as_matrix()[None], np.zeros((1, 3)))
 
 
 def _sample_grasp(rng: np.random.Generator, handle: SE3, style: HandGrasp) -> SE3:
-    """``T_object_hand``: the marker on the back of a hand holding the object at ``handle``
-    in the ``style`` of grasp, its z axis pointing into the palm (the hand's approach
-    direction), its y roughly across the handle."""
+    """``T_object_palm``: the palm frame of a hand holding the object at ``handle`` in the
+    ``style`` of grasp, its origin on the back of the hand, its z axis pointing into the palm
+    (the hand's approach direction), its y roughly across the handle. Without a marker mount
+    (:func:`sample_mount`) the hand marker sits exactly here."""
     tilt_axis = np.array([*unit(rng.normal(size=2)), 0.0])
     tilt = Rotation.from_rotvec(tilt_axis * np.deg2rad(rng.uniform(0.0, style.tilt_deg)))
     tilt_matrix = tilt.as_matrix()
@@ -187,7 +230,7 @@ def _sample_grasp(rng: np.random.Generator, handle: SE3, style: HandGrasp) -> SE
 
 
 def _sample_rest(rng: np.random.Generator, at: SE3, outward: FloatArray) -> SE3:
-    """A resting hand pose 0.3–0.5 m from ``at``, away from the object towards the robot."""
+    """A resting palm pose 0.3–0.5 m from ``at``, away from the object towards the robot."""
     towards_robot = -at.translation[0] * np.array([1.0, 1.0, 0.0])
     direction = unit(unit(outward) + unit(towards_robot) + 0.4 * _random_unit(rng))
     position = at.translation[0] + rng.uniform(0.3, 0.5) * direction
@@ -202,8 +245,79 @@ def _sample_bulge(rng: np.random.Generator, a: SE3, b: SE3) -> FloatArray:
     return np.asarray(side * rng.uniform(0.01, 0.05), dtype=np.float64)
 
 
+#: how far the marker's offset from the palm's origin leans back, out of the back of the hand
+#: (the marker stands on a small mount), per unit of its sideways offset
+_MARKER_STANDOFF = 0.3
+
+
+def sample_mount(
+    session: np.random.Generator, demonstration: np.random.Generator, gaps: SimToReal
+) -> SE3 | None:
+    """``T_palm_marker``: where the hand marker is strapped on for one demonstration.
+
+    The mount of a recording session is turned from the palm frame by exactly
+    ``gaps.marker_mount_deg`` about a unit axis drawn from ``session`` (uniform on the sphere),
+    its origin ``gaps.marker_offset_mm`` from the palm's origin in a direction drawn from
+    ``session`` (sideways on the back of the hand, leaning out of it by
+    :data:`_MARKER_STANDOFF`). Each demonstration re-mounts it: the session's rotation times a
+    turn of up to ``gaps.marker_mount_jitter_deg`` (uniform angle, uniform axis) drawn from
+    ``demonstration``. So the angle between the marker's and the palm's orientation is the
+    mount angle ± the jitter.
+
+    Parameters
+    ----------
+    session : numpy.random.Generator
+        The same for every demonstration of a task in one session (see
+        :func:`demo2robot.sim.demonstrator.simulate`'s ``session``).
+    demonstration : numpy.random.Generator
+        Per demonstration.
+    gaps : SimToReal
+
+    Returns
+    -------
+    SE3, length 1, or None
+        None when the mount angle, its jitter and the offset are all 0 (the marker is the
+        palm).
+    """
+    axis = _random_unit(session)
+    azimuth = session.uniform(0.0, 2.0 * np.pi)
+    jitter_axis = _random_unit(demonstration)
+    jitter = demonstration.uniform(0.0, 1.0) * np.deg2rad(gaps.marker_mount_jitter_deg)
+    if not (gaps.marker_mount_deg or gaps.marker_mount_jitter_deg or gaps.marker_offset_mm):
+        return None
+    mount = Rotation.from_rotvec(axis * np.deg2rad(gaps.marker_mount_deg))
+    R = (mount * Rotation.from_rotvec(jitter_axis * jitter)).as_matrix()
+    direction = unit(np.array([np.cos(azimuth), np.sin(azimuth), -_MARKER_STANDOFF]))
+    return SE3(R[None], (direction * 1e-3 * gaps.marker_offset_mm)[None])
+
+
+def sample_slip(rng: np.random.Generator, geometry: Geometry, slip_mm: float) -> FloatArray | None:
+    """How far the palm slips on the object over one manipulation, in the object's frame (m).
+
+    ``slip_mm`` long, in a direction drawn from ``rng`` in the tangent plane of the grasped
+    surface (the x-y plane of the object's :meth:`handle_frame`: along or across the handle
+    bar, along the box's face, along the bowl's rim), uniform in angle.
+
+    Returns
+    -------
+    ndarray, shape (3,), or None
+        None when ``slip_mm`` is 0.
+    """
+    azimuth = rng.uniform(0.0, 2.0 * np.pi)
+    if not slip_mm:
+        return None
+    tangent = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+    along = geometry.handle_frame().rotation[0] @ tangent
+    return np.asarray(along * 1e-3 * slip_mm, dtype=np.float64)
+
+
 def sample_motion(
-    rng: np.random.Generator, geometry: Geometry, duration: float | None = None
+    rng: np.random.Generator,
+    geometry: Geometry,
+    duration: float | None = None,
+    *,
+    mount: SE3 | None = None,
+    slip: FloatArray | None = None,
 ) -> Motion:
     """A person's demonstration in ``geometry``: the phases' durations, the grasp (in the
     object's :func:`grasp_style`), the rests before and after, the reach's and retreat's bows.
@@ -215,10 +329,15 @@ def sample_motion(
     duration : float, optional
         Total length (s): the drawn phases scaled in proportion. By default they add up to
         4.8-8.9 s.
+    mount : SE3, optional
+        ``T_palm_marker`` (:func:`sample_mount`); by default the marker is the palm.
+    slip : ndarray, shape (3,), optional
+        The slip over the manipulation (:func:`sample_slip`); by default none.
 
     Returns
     -------
     Motion
+        ``rng`` draws the same numbers whatever ``mount`` and ``slip`` are.
     """
     durations = np.array(
         [
@@ -249,4 +368,6 @@ def sample_motion(
         bulge_reach=_sample_bulge(rng, rest0, hand0),
         bulge_retreat=_sample_bulge(rng, hand1, rest1),
         phases=phases,
+        mount=mount,
+        slip=None if slip is None else np.asarray(slip, dtype=np.float64).reshape(3),
     )

@@ -8,7 +8,8 @@ cereal box, the bowl (a flat bottom and a ring of wall plates). :func:`furniture
 carried objects stand on, in the world frame: the table, the shelf, the open drawer.
 
 These are the world's true shapes; the robot is handed a mesh only through
-:func:`demo2robot.sim.knowledge.given_mesh`.
+:func:`demo2robot.sim.knowledge.given_mesh` (with sim-to-real gaps a scan of them: each
+primitive's size a little off, its edges bevelled, built by :func:`parts_mesh`).
 """
 
 from __future__ import annotations
@@ -239,7 +240,46 @@ def target_region(geometry: Geometry, height_tolerance: float) -> Box | None:
     return Box("target", end, np.array([*reach, height_tolerance]), _yawed(yaw))
 
 
-def _mesh(primitive: Primitive) -> trimesh.Trimesh:
+def _bevelled_box(primitive: Box, bevel: float) -> trimesh.Trimesh:
+    """A box with all twelve edges chamfered by ``bevel`` (at most 0.4 of its smallest half
+    extent): the convex hull of its corners each cut back along two axes."""
+    h = primitive.half
+    c = min(bevel, 0.4 * float(h.min()))
+    signs = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0])).reshape(3, -1).T
+    points = np.concatenate([signs * (h - c * (1.0 - np.eye(3)[k])) for k in range(3)])
+    mesh = trimesh.convex.convex_hull(points @ primitive.rotation.T + primitive.centre)
+    assert isinstance(mesh, trimesh.Trimesh)
+    return mesh
+
+
+def _bevelled_rod(primitive: Rod, bevel: float, sections: int = 32) -> trimesh.Trimesh:
+    """A cylinder with both end edges chamfered by ``bevel`` (at most 0.4 of its radius and of
+    half its length): the convex hull of four rings."""
+    a, b = primitive.a, primitive.b
+    length = float(np.linalg.norm(b - a))
+    r = primitive.radius
+    c = min(bevel, 0.4 * r, 0.2 * length)
+    angle = 2.0 * np.pi * np.arange(sections) / sections
+    ring = np.column_stack([np.cos(angle), np.sin(angle), np.zeros(sections)])
+    rings = [
+        ring * (r - c) + [0.0, 0.0, -0.5 * length],
+        ring * r + [0.0, 0.0, -0.5 * length + c],
+        ring * r + [0.0, 0.0, 0.5 * length - c],
+        ring * (r - c) + [0.0, 0.0, 0.5 * length],
+    ]
+    along = (b - a) / length
+    T = trimesh.geometry.align_vectors(np.array([0.0, 0.0, 1.0]), along)
+    points = np.concatenate(rings) @ T[:3, :3].T + 0.5 * (a + b)
+    mesh = trimesh.convex.convex_hull(points)
+    assert isinstance(mesh, trimesh.Trimesh)
+    return mesh
+
+
+def _mesh(primitive: Primitive, bevel: float = 0.0) -> trimesh.Trimesh:
+    if bevel > 0.0:
+        if isinstance(primitive, Rod):
+            return _bevelled_rod(primitive, bevel)
+        return _bevelled_box(primitive, bevel)
     if isinstance(primitive, Rod):
         a, b = primitive.a, primitive.b
         rod = trimesh.creation.cylinder(
@@ -254,11 +294,18 @@ def _mesh(primitive: Primitive) -> trimesh.Trimesh:
     return trimesh.creation.box(2 * primitive.half, transform=T)
 
 
-def object_mesh(geometry: Geometry) -> trimesh.Trimesh:
-    """The object of a simulated task as a mesh in its object frame (metres)."""
-    meshes = [_mesh(p) for p in object_parts(geometry).primitives]
+def parts_mesh(parts: Parts, bevel: float = 0.0) -> trimesh.Trimesh:
+    """The primitives of ``parts`` as one mesh in their frame (metres), each with its edges
+    chamfered by ``bevel`` (m; 0: sharp, as :func:`object_mesh`)."""
+    meshes = [_mesh(p, bevel) for p in parts.primitives]
     if len(meshes) == 1:
         return meshes[0]
     mesh = trimesh.util.concatenate(meshes)
     assert isinstance(mesh, trimesh.Trimesh)
     return mesh
+
+
+def object_mesh(geometry: Geometry) -> trimesh.Trimesh:
+    """The object of a simulated task as a mesh in its object frame (metres): its true
+    surface, sharp-edged."""
+    return parts_mesh(object_parts(geometry))

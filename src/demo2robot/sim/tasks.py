@@ -4,7 +4,8 @@ This is the lowest of the simulation's rooms (``DESIGN.md``, "The simulation's r
 true scene of each of the paper's tasks (a cereal box and its shelf, a bowl and an open drawer,
 a swivel door, a drawer, a sliding door), drawn from a seed, and the physical parameters that
 :mod:`demo2robot.sim.physics` builds its scenes from (the objects' masses, the articulations'
-ranges, damping and friction). Everything here is the world's truth. The person who
+ranges, damping and friction, and :func:`drawn_physics`: one execution's parameters drawn
+about them, a sim-to-real gap). Everything here is the world's truth. The person who
 demonstrates (:mod:`demo2robot.sim.human`) acts in it and the physics is made of it; the robot
 never sees it, only the tracker's files (:mod:`demo2robot.sim.tracker`) and what it is given
 (:mod:`demo2robot.sim.knowledge`).
@@ -20,6 +21,7 @@ frame a model-based object tracker reports).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar, Literal
@@ -509,6 +511,77 @@ class BowlGeometry(_Carry):
 
 #: Any task geometry.
 Geometry = CerealGeometry | BowlGeometry | DoorGeometry | DrawerGeometry | SlideGeometry
+
+
+# -- an execution's physical parameters ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PhysicsParameters:
+    """The physical parameters of one execution: the world's own, or drawn about them
+    (:func:`drawn_physics`), as a physics scene is built from them.
+
+    Attributes
+    ----------
+    mass : float
+        Mass of the object, kg (the world's: masses are not drawn).
+    articulation : Articulation or None
+        The object's joint with this execution's damping and dry friction; None for a carried
+        object.
+    friction_scale : float
+        Factor on every contact's sliding friction coefficient (1: the scene's nominal
+        friction).
+    """
+
+    mass: float
+    articulation: Articulation | None
+    friction_scale: float = 1.0
+
+
+def true_physics(geometry: Geometry) -> PhysicsParameters:
+    """The world's own physical parameters of ``geometry``'s object (no spread)."""
+    articulation = getattr(geometry, "articulation", None)
+    return PhysicsParameters(float(geometry.mass), articulation, 1.0)
+
+
+def drawn_physics(
+    geometry: Geometry, rng: np.random.Generator, spread_pct: float
+) -> PhysicsParameters:
+    """One execution's physical parameters, drawn about the world's (:func:`true_physics`).
+
+    The contact friction scale, the articulation's damping and its dry friction are each the
+    true value times ``1 + u``, ``u`` uniform in ``±spread_pct / 100``, drawn from ``rng`` in
+    that order (three draws, also for a carried object, so that the stream of draws does not
+    depend on the task). The joint's axis and range and the object's mass stay the world's.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The true world.
+    rng : numpy.random.Generator
+        One per execution (e.g. ``numpy.random.default_rng([seed, execution])``).
+    spread_pct : float
+        In ``[0, 100)``; 0 returns the true parameters (and draws nothing).
+
+    Returns
+    -------
+    PhysicsParameters
+    """
+    if not (math.isfinite(spread_pct) and 0.0 <= spread_pct < 100.0):
+        raise ValueError(f"spread_pct must lie in [0, 100), got {spread_pct!r}")
+    truth = true_physics(geometry)
+    if spread_pct == 0.0:
+        return truth
+    s = spread_pct / 100.0
+    friction, damping, dry = 1.0 + rng.uniform(-s, s, size=3)
+    articulation = truth.articulation
+    if articulation is not None:
+        articulation = dataclasses.replace(
+            articulation,
+            damping=float(articulation.damping * damping),
+            friction=float(articulation.friction * dry),
+        )
+    return PhysicsParameters(truth.mass, articulation, float(friction))
 
 
 def moved(geometry: Geometry, placement: SE3) -> Geometry:

@@ -3,7 +3,8 @@
 The third of the simulation's rooms (``DESIGN.md``, "The simulation's rooms"). A marker on
 the back of the hand and a model-based object tracker report the hand and the object pose, each
 on its own jittered ~30 Hz clock, with noise, a slowly wobbling hand marker, occlusion gaps,
-random quaternion sign flips and, if asked, gross failures (outliers). Its output, the two raw
+random quaternion sign flips and, if asked, a constant bias of each stream's position
+(:func:`draw_bias`, a sim-to-real gap) and gross failures (outliers). Its output, the two raw
 streams, is what the robot's side sees of a demonstration (as ``hand.tum`` and ``object.tum``).
 
 The tracker sees the true motion only as poses at the times it samples them (:func:`observe`
@@ -265,6 +266,31 @@ def _place_gaps(
     return gaps
 
 
+class Bias(NamedTuple):
+    """Each stream's constant position bias over one demonstration (world frame, m): the
+    calibration and model-fitting errors that noise does not average away."""
+
+    hand: FloatArray
+    object: FloatArray
+
+
+def draw_bias(rng: np.random.Generator, largest_m: float) -> Bias | None:
+    """The two streams' biases of one demonstration: for each (hand first), a direction
+    uniform on the sphere and a length uniform in ``[0.5, 1] * largest_m``.
+
+    Returns
+    -------
+    Bias, or None when ``largest_m`` is 0 (``rng`` draws the same numbers either way)
+    """
+    directions = rng.normal(size=(2, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    lengths = rng.uniform(0.5, 1.0, size=2) * largest_m
+    if not largest_m:
+        return None
+    hand, obj = directions * lengths[:, None]
+    return Bias(hand, obj)
+
+
 class Generators(NamedTuple):
     """The tracker's independent random generators, one per stream and kind of error."""
 
@@ -311,14 +337,16 @@ def observe(
     opts: TrackerOptions,
     rngs: Generators,
     forced: tuple[float, float] | None = None,
+    bias: Bias | None = None,
 ) -> Observation:
     """The two raw streams of a demonstration ``duration`` seconds long.
 
     Parameters
     ----------
     hand_at, object_at : callable
-        The true ``T_world_hand`` (the marker's nominal mount) and ``T_world_object`` at times
-        (s since the start, shape (n,)), as SE3 of length n.
+        The true ``T_world_hand`` (the marker's mount on the hand: what the hand tracker
+        tracks) and ``T_world_object`` at times (s since the start, shape (n,)), as SE3 of
+        length n.
     duration : float
         Length of the demonstration (s); stamps are ``opts.time_origin`` plus times in
         ``(0, duration)``.
@@ -327,6 +355,9 @@ def observe(
     forced : (float, float), optional
         A hand occlusion (s since the start) placed before the random gaps, which keep away
         from it.
+    bias : Bias, optional
+        Constant offsets added to every measured position of each stream (:func:`draw_bias`);
+        none by default.
 
     Returns
     -------
@@ -345,6 +376,9 @@ def observe(
     object_meas = perturb(
         rngs.object_noise, object_at(tau_object), opts.object_noise_m, opts.object_noise_rad
     )
+    if bias is not None:
+        hand_meas = SE3(hand_meas.rotation, hand_meas.translation + bias.hand)
+        object_meas = SE3(object_meas.rotation, object_meas.translation + bias.object)
     hand_bad = object_bad = np.zeros(0, dtype=np.intp)
     if opts.hand_outliers or opts.object_outliers:
         hand_meas, hand_bad = _gross_failures(rngs.outliers, hand_meas, opts.hand_outliers, opts)
