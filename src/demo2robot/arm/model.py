@@ -210,7 +210,7 @@ def panda_mjcf(gripper: GripperSpec | None = None, gripper_geoms: bool = True) -
     str
         Bodies ``link0`` .. ``link7`` with hinges ``joint1`` .. ``joint7`` built from
         :data:`PANDA_DH`; sites ``flange`` and ``tcp`` on ``link7``; capsules for the links,
-        contacts between adjacent links excluded; the gripper's boxes on ``link7`` unless
+        contacts between links one or two apart excluded; the gripper's boxes on ``link7`` unless
         ``gripper_geoms`` is False.
     """
     spec = gripper if gripper is not None else load_gripper(DEFAULT_GRIPPER)
@@ -275,7 +275,9 @@ def panda_mjcf(gripper: GripperSpec | None = None, gripper_geoms: bool = True) -
     lines.append("  </worldbody>")
     lines.append("  <contact>")
     names = [f"link{i}" for i in range(len(PANDA_DH) + 1)]
-    for b1, b2 in itertools.pairwise(names):  # adjacent links
+    # links one and two apart: the real arm's joint limits keep them apart, the capsules
+    # (coarser than the castings about the joints) would touch near the limits
+    for b1, b2 in [*itertools.pairwise(names), *zip(names, names[2:], strict=False)]:
         lines.append(f'    <exclude body1="{b1}" body2="{b2}"/>')
     lines.append("  </contact>")
     lines.append("</mujoco>")

@@ -15,13 +15,16 @@ All MuJoCo conventions live in :mod:`demo2robot.sim.mujoco_adapter`.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from demo2robot.arm.ik import JointTrajectory
+from demo2robot.arm.model import Robot
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3, interpolate
@@ -35,6 +38,7 @@ from demo2robot.sim.meshes import (
     object_parts,
     target_region,
 )
+from demo2robot.sim.robot import ArmHandles, ArmOptions, JointSchedule, add_arm, insert_dwells
 from demo2robot.sim.tasks import (
     Articulation,
     BowlGeometry,
@@ -42,10 +46,17 @@ from demo2robot.sim.tasks import (
     DoorGeometry,
     DrawerGeometry,
     Geometry,
+    PhysicsParameters,
     SlideGeometry,
+    true_physics,
 )
 
 FloatArray = NDArray[np.float64]
+
+#: what an execution can end in, besides success (``unreachable`` is the planner's, before it)
+FAILURES = ("no_grasp", "collision", "not_done", "unreachable")
+#: a manipulation is done at this fraction of the demonstrated travel
+DONE_FRACTION = 0.8
 
 #: physics time step, seconds
 TIMESTEP = 0.002
@@ -81,6 +92,13 @@ class Scene:
         How far the demonstrator moved the articulation (radians or metres).
     target : Box or None
         For a carried object: the region (world frame) its frame must come to rest in.
+    furniture : tuple of str
+        The furniture's geoms (a table, a shelf, a drawer): the robot touching them at any
+        time is a collision.
+    robot : Robot or None
+        The arm standing in the scene (:func:`build_arm_scene`); None for the free gripper.
+    friction_scale : float
+        Factor on every geom's sliding friction (an execution's drawn physics).
     """
 
     xml: str
@@ -90,6 +108,15 @@ class Scene:
     joint: str | None = None
     demonstrated_travel: float = 0.0
     target: Box | None = None
+    furniture: tuple[str, ...] = ()
+    robot: Robot | None = None
+    friction_scale: float = 1.0
+
+    def compile(self) -> mujoco.MjModel:
+        """The scene's model, every contact's sliding friction times :attr:`friction_scale`."""
+        model = mujoco.MjModel.from_xml_string(self.xml)
+        model.geom_friction[:, 0] *= self.friction_scale
+        return model
 
 
 #: how far (m) above or below its demonstrated final height a placed object may rest
@@ -212,18 +239,22 @@ def _joint(a: Articulation) -> str:
     )
 
 
-def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
-    """The MJCF scene of a task with the gripper at ``start`` (``T_world_tcp``)."""
+def _world(geometry: Geometry, physics: PhysicsParameters | None) -> tuple[str, Scene]:
+    """The world's part of a task's scene: its MJCF worldbody content (the furniture and the
+    object on its articulation, with ``physics``' parameters, by default the world's own)
+    and the scene's record without the robot."""
+    params = physics if physics is not None else true_physics(geometry)
     parts = object_parts(geometry)
     if isinstance(geometry, DoorGeometry):
         g = geometry
         body = SE3.from_pos_quat(np.asarray(g.hinge_position), np.asarray(g.closed_quat_xyzw))
         offset, travel = g.panel_in_hinge(), g.opening_angle
-        joint, name = _joint(g.articulation), g.articulation.joint
+        joint, name = _joint(params.articulation or g.articulation), g.articulation.joint
     elif isinstance(geometry, DrawerGeometry | SlideGeometry):
         body = SE3.from_pos_quat(np.asarray(geometry.closed_position), geometry.quat_xyzw)
         offset = _ID
-        joint, name = _joint(geometry.articulation), geometry.articulation.joint
+        joint = _joint(params.articulation or geometry.articulation)
+        name = geometry.articulation.joint
         travel = (
             geometry.pull_length if isinstance(geometry, DrawerGeometry) else geometry.slide_length
         )
@@ -231,18 +262,47 @@ def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
         body, offset, joint, name, travel = geometry.start_pose(), _ID, "<freejoint/>", None, 0.0
     else:
         raise TypeError(f"no physics scene for {type(geometry).__name__}")
-    target = target_region(geometry, TARGET_HEIGHT_TOLERANCE)
-    static = "\n    ".join(_geom(b, _ID) for b in furniture(geometry))
-    bodies, equality, actuator = _gripper(gripper, start)
-    xml = f"""<mujoco model="demo2robot">
-  {mj.COMPILER}
-  <option timestep="{TIMESTEP}" gravity="0 0 -9.81" cone="elliptic" impratio="10"/>
-  <worldbody>
+    boxes = furniture(geometry)
+    static = "\n    ".join(_geom(b, _ID) for b in boxes)
+    world = f"""
     {static}
     <body name="object" {mj.mjcf_pose(body)}>
       {joint}
-      {_object_geoms(parts, offset, geometry.mass)}
-    </body>
+      {_object_geoms(parts, offset, params.mass)}
+    </body>"""
+    target = target_region(geometry, TARGET_HEIGHT_TOLERANCE)
+    scene = Scene(
+        "",
+        "object",
+        offset,
+        parts.graspable,
+        name,
+        float(travel),
+        target,
+        tuple(b.name for b in boxes),
+        friction_scale=params.friction_scale,
+    )
+    return world, scene
+
+
+_OPTION = f'<option timestep="{TIMESTEP}" gravity="0 0 -9.81" cone="elliptic" impratio="10"/>'
+
+
+def build_scene(
+    geometry: Geometry,
+    gripper: GripperSpec,
+    start: SE3,
+    physics: PhysicsParameters | None = None,
+) -> Scene:
+    """The MJCF scene of a task with the free gripper at ``start`` (``T_world_tcp``), the
+    object's physical parameters ``physics`` (default: the world's own,
+    :func:`~demo2robot.sim.tasks.true_physics`)."""
+    world, scene = _world(geometry, physics)
+    bodies, equality, actuator = _gripper(gripper, start)
+    xml = f"""<mujoco model="demo2robot">
+  {mj.COMPILER}
+  {_OPTION}
+  <worldbody>{world}
     {bodies}
   </worldbody>
   {_TENDON}
@@ -251,7 +311,44 @@ def build_scene(geometry: Geometry, gripper: GripperSpec, start: SE3) -> Scene:
   <actuator>{actuator}
   </actuator>
 </mujoco>"""
-    return Scene(xml, "object", offset, parts.graspable, name, float(travel), target)
+    return dataclasses.replace(scene, xml=xml)
+
+
+def build_arm_scene(
+    geometry: Geometry,
+    robot: Robot,
+    gripper: GripperSpec,
+    q0: ArrayLike,
+    arm: ArmOptions | None = None,
+    physics: PhysicsParameters | None = None,
+) -> Scene:
+    """The MJCF scene of a task with the arm (:mod:`demo2robot.sim.robot`) at its base pose,
+    standing at joints ``q0``.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The world: the object, its articulation and its furniture.
+    robot : Robot
+        The built-in ``panda`` loaded for ``gripper``, at its base pose.
+    gripper : GripperSpec
+    q0 : array-like, shape (n,)
+        The arm's joints at the start, rad.
+    arm : ArmOptions, optional
+        How the arm is modelled and controlled.
+    physics : PhysicsParameters, optional
+        The object's physical parameters (default: the world's own).
+    """
+    world, scene = _world(geometry, physics)
+    xml = f"""<mujoco model="demo2robot">
+  {mj.COMPILER}
+  {_OPTION}
+  <worldbody>{world}
+  </worldbody>
+</mujoco>"""
+    spec = mujoco.MjSpec.from_string(xml)
+    add_arm(spec, robot, gripper, q0, arm)
+    return dataclasses.replace(scene, xml=str(spec.to_xml()), robot=robot)
 
 
 @dataclass(frozen=True, eq=False)
@@ -274,13 +371,17 @@ class Execution:
     object_spin : float
         Angular speed of the object's body at the end, rad/s.
     collisions : list of (str, str)
-        Gripper contacts with anything not graspable before the grasp was made, each pair
-        once, in the order they first happened.
+        The robot's contacts that are collisions (see :class:`_Watch`), each pair once, the
+        robot's geom first, in the order they first happened.
     grasped : bool
         Both fingers touched the graspable geoms while the gripper was closed.
     held : bool
         Both fingers were on the graspable geoms at the last closed step, when the gripper
         began to open: the object was held through the manipulation, not pushed.
+    collision_time : float or None
+        When the first collision happened, s.
+    grasp_due : float
+        When the grasp had to be made: the end of the dwell after the gripper closed, s.
     """
 
     times: FloatArray
@@ -293,6 +394,73 @@ class Execution:
     collisions: list[tuple[str, str]] = field(default_factory=list)
     grasped: bool = False
     held: bool = False
+    collision_time: float | None = None
+    grasp_due: float = 0.0
+
+
+FINGER_GEOMS = ("gripper_finger_left", "gripper_finger_right")
+
+
+class _Watch:
+    """The contacts of an execution, step by step: the grasp, the hold and the collisions.
+
+    A collision is a contact of the robot's geoms (the gripper's and the arm's) with anything
+    but the object's graspable part before the grasp is made, with the furniture at any time,
+    or of the arm with itself or its gripper at any time (the gripper's fingers touching each
+    other are not one).
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        names: list[str],
+        gripper: NDArray[np.bool_],
+        arm: NDArray[np.bool_],
+        fingers: NDArray[np.bool_],
+        closing: NDArray[np.bool_],
+        dwell: float,
+    ) -> None:
+        self.names, self.fingers, self.closing = names, fingers, closing
+        self.gripper, self.ours = gripper, gripper | arm
+        self.graspable = np.array([n in scene.graspable for n in names])
+        self.fixed = np.array([n in scene.furniture for n in names])
+        self.last_closed = int(np.flatnonzero(closing)[-1]) if closing.any() else -1
+        first = int(np.argmax(closing)) if closing.any() else 0
+        self.grasp_due = first * TIMESTEP + dwell
+        self.grasped = self.held = False
+        self.collisions: dict[tuple[str, str], None] = {}  # in the order they first happened
+        self.collision_time: float | None = None
+
+    def step(self, k: int, data: mujoco.MjData) -> None:
+        """Look at the contacts after step ``k``."""
+        pairs = mj.contact_geoms(data)
+        if not len(pairs):
+            if k == self.last_closed:
+                self.held = False
+            return
+        a, b = pairs[:, 0], pairs[:, 1]
+        g, f = self.graspable, self.fingers
+        on_part = np.concatenate([a[g[b] & f[a]], b[g[a] & f[b]]])
+        both = len(set(on_part.tolist())) == 2
+        if k == self.last_closed:
+            self.held = both
+        ours = self.ours
+        mine = ours[a] | ours[b]
+        if not mine.any():
+            return
+        for i, j in zip(a[mine].tolist(), b[mine].tolist(), strict=True):
+            me, other = (i, j) if ours[i] else (j, i)
+            itself = ours[other] and not (self.gripper[me] and self.gripper[other])
+            if (
+                self.fixed[other]
+                or itself
+                or (not self.grasped and not g[other] and not ours[other])
+            ):
+                if self.collision_time is None:
+                    self.collision_time = (k + 1) * TIMESTEP
+                self.collisions[(self.names[me], self.names[other])] = None
+        if not self.grasped:
+            self.grasped = bool(self.closing[k]) and both
 
 
 def _with_dwells(traj: RobotTrajectory, dwell: float) -> tuple[FloatArray, SE3, NDArray[np.bool_]]:
@@ -329,7 +497,7 @@ def execute(
     grasp and open before the retreat (each after a ``dwell`` at rest), then ``settle``.
     ``observe`` is called after every step with the fraction of the run done (e.g. to take
     snapshots)."""
-    model = mujoco.MjModel.from_xml_string(scene.xml)
+    model = scene.compile()
     data = mujoco.MjData(model)
     times, poses, closed = _with_dwells(traj, dwell)
     mj.set_free_joint(model, data, "gripper_free", poses[0])
@@ -346,13 +514,9 @@ def execute(
     track = mj.MocapTrack(model, "target", targets)
     names = mj.geom_names(model)
     ours = np.array([n.startswith(GRIPPER) for n in names])
-    allowed = ours | np.array([n in scene.graspable for n in names])  # before the grasp
-    holdable = np.array([n in scene.graspable for n in names])
-    fingers = np.array([n in ("gripper_finger_left", "gripper_finger_right") for n in names])
-    collisions: dict[tuple[str, str], None] = {}  # in the order they first happened
-    grasped = held = False
+    fingers = np.array([n in FINGER_GEOMS for n in names])
+    watch = _Watch(scene, names, ours, np.zeros(len(names), dtype=bool), fingers, closing, dwell)
     close = gripper.max_opening / 2 + SQUEEZE
-    last_closed = int(np.flatnonzero(closing)[-1]) if closing.any() else -1
     for k in range(steps):
         track.set(data, k)
         mj.set_control(model, data, "grip", close if closing[k] else 0.0)
@@ -360,44 +524,105 @@ def execute(
         executed[k] = mj.body_position(data, "gripper")
         if observe is not None:
             observe((k + 1) / steps, model, data)
-        if grasped and k != last_closed:
-            continue
-        pairs = mj.contact_geoms(data)
-        a, b = pairs[:, 0], pairs[:, 1]
-        both = (
-            len(
-                set(
-                    np.concatenate(
-                        [a[holdable[b] & fingers[a]], b[holdable[a] & fingers[b]]]
-                    ).tolist()
-                )
-            )
-            == 2
-        )
-        if k == last_closed:
-            held = both
-        if grasped:
-            continue
-        # before the grasp is made, also while closing: a gripper geom on anything else
-        for i, j in zip(a.tolist(), b.tolist(), strict=True):
-            if (ours[i] and not allowed[j]) or (ours[j] and not allowed[i]):
-                mine, other = (i, j) if ours[i] else (j, i)
-                collisions[(names[mine], names[other])] = None
-        grasped = bool(closing[k]) and both
+        watch.step(k, data)
+    return _execution(model, data, scene, start, executed, poses, watch)
+
+
+def _execution(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    scene: Scene,
+    start: float,
+    executed: FloatArray,
+    commanded: SE3,
+    watch: _Watch,
+) -> Execution:
+    """What an execution did, read from the state at its end and from its watch."""
     travel = 0.0 if scene.joint is None else mj.joint_position(data, scene.joint) - start
     velocity = mj.body_velocity(model, data, scene.body)
     return Execution(
-        stamps,
+        np.arange(1, len(executed) + 1, dtype=np.float64) * TIMESTEP,
         executed,
-        poses,
+        commanded,
         travel,
         mj.body_pose(model, data, scene.body) @ scene.body_to_object,
         float(np.linalg.norm(velocity[3:])),
         float(np.linalg.norm(velocity[:3])),
-        list(collisions),
-        grasped,
-        held,
+        list(watch.collisions),
+        watch.grasped,
+        watch.held,
+        watch.collision_time,
+        watch.grasp_due,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """What the arm is to execute: a joint trajectory and the TCP path it was planned for.
+
+    Attributes
+    ----------
+    timestamps : ndarray, shape (m,)
+        Strictly increasing, s (a file's stamps: the first is the execution's time 0).
+    joints : ndarray, shape (m, n)
+        rad, in :attr:`Robot.joint_names` order.
+    closed : ndarray of bool, shape (m,)
+        The gripper closed from each stamp on.
+    tcp : SE3, length m
+        The commanded TCP poses ``T_world_tcp``: the learnt motion the execution error is
+        measured against.
+    """
+
+    timestamps: FloatArray
+    joints: FloatArray
+    closed: NDArray[np.bool_]
+    tcp: SE3
+
+    @classmethod
+    def of(cls, motion: RobotTrajectory, joints: JointTrajectory) -> Plan:
+        """A generated motion and its joints (:func:`demo2robot.arm.joint_trajectory` on the
+        motion's poses, in order; its stamps, retimed, are the plan's)."""
+        if len(joints.timestamps) != len(motion):
+            raise ValueError(f"{len(motion)} poses but {len(joints.timestamps)} joint vectors")
+        return cls(joints.timestamps, joints.joints, np.asarray(motion.gripper_closed), motion.tcp)
+
+
+def execute_arm(
+    scene: Scene,
+    plan: Plan,
+    dwell: float = 0.4,
+    settle: float = 0.5,
+    observe: Callable[[float, mujoco.MjModel, mujoco.MjData], None] | None = None,
+) -> Execution:
+    """Run the arm of a :func:`build_arm_scene` scene along ``plan``: the joints in time (a
+    cubic schedule through the plan's stamps, :class:`~demo2robot.sim.robot.JointSchedule`),
+    the gripper closed at the grasp and opened before the retreat (each after a ``dwell`` at
+    rest), then ``settle`` seconds holding the end. ``observe`` is called after every step
+    with the fraction of the run done (e.g. to take snapshots)."""
+    if scene.robot is None:
+        raise ValueError("the scene has no arm: build it with build_arm_scene")
+    model = scene.compile()
+    data = mujoco.MjData(model)
+    arm = ArmHandles(model, scene.robot)
+    planned = JointSchedule.from_stamps(plan.timestamps, plan.joints, plan.closed)
+    schedule = insert_dwells(planned, dwell)
+    arm.reset(data, schedule.joints[0])
+    start = 0.0 if scene.joint is None else mj.joint_position(data, scene.joint)
+    steps = int(np.ceil((schedule.duration + settle) / TIMESTEP))
+    commands = arm.commands(schedule, np.arange(steps) * TIMESTEP)
+    executed = np.empty((steps, 3))
+    names = mj.geom_names(model)
+    watch = _Watch(
+        scene, names, arm.gripper_geoms, arm.arm_geoms, arm.finger_geoms, commands.closed, dwell
+    )
+    for k in range(steps):
+        commands.apply(data, k)
+        mujoco.mj_step(model, data)
+        executed[k] = arm.tcp_position(data)
+        if observe is not None:
+            observe((k + 1) / steps, model, data)
+        watch.step(k, data)
+    return _execution(model, data, scene, start, executed, plan.tcp, watch)
 
 
 def nearest_on_path(points: FloatArray, path: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -465,12 +690,33 @@ def placed(execution: Execution, scene: Scene) -> bool:
     return inside and upright and resting
 
 
-def succeeded(execution: Execution, scene: Scene, fraction: float = 0.8) -> bool:
-    """The paper's success: grasped and held to the end of the manipulation, no collision
-    before the grasp, and the manipulation done: at least ``fraction`` of the demonstrated
-    opening, or the carried object resting upright in its target region."""
-    if not (execution.grasped and execution.held) or execution.collisions:
-        return False
+def done(execution: Execution, scene: Scene) -> bool:
+    """Whether the manipulation was done: at least :data:`DONE_FRACTION` of the demonstrated
+    travel, or the carried object resting upright in its target region."""
     if scene.joint is None:
         return placed(execution, scene)
-    return execution.travel >= fraction * scene.demonstrated_travel
+    return execution.travel >= DONE_FRACTION * scene.demonstrated_travel
+
+
+def outcome(execution: Execution, scene: Scene) -> str | None:
+    """The execution's first failure in time, or None for a success (the paper's: grasped and
+    held to the end of the manipulation, no collision, the manipulation done).
+
+    ``collision`` at :attr:`Execution.collision_time`; ``no_grasp`` when the grasp was due and
+    not made (:attr:`Execution.grasp_due`); ``not_done`` at the end, the grasp lost before
+    the gripper opened or the manipulation not done (:func:`done`).
+    """
+    end = float(execution.times[-1]) if len(execution.times) else 0.0
+    failures = []
+    if execution.collision_time is not None:
+        failures.append((execution.collision_time, "collision"))
+    if not execution.grasped:
+        failures.append((execution.grasp_due, "no_grasp"))
+    elif not (execution.held and done(execution, scene)):
+        failures.append((end, "not_done"))
+    return min(failures)[1] if failures else None
+
+
+def succeeded(execution: Execution, scene: Scene) -> bool:
+    """No failure (:func:`outcome`)."""
+    return outcome(execution, scene) is None
