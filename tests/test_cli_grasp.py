@@ -5,6 +5,7 @@ import json
 import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
+from test_grasp import gripper_clear_of_box
 from typer.testing import CliRunner
 
 from demo2robot.cli import app
@@ -54,6 +55,9 @@ def test_adapt_grasp_writes_the_grasp_and_a_figure(tmp_path):
         assert key in record
     assert record["object_in_gripper"] is True and record["collision_free"] is True
     assert abs(np.linalg.norm(record["quaternion_xyzw"]) - 1) < 1e-9
+    # the written grasp misses the box, by the boxes' separating axes (not the file's flag)
+    written = SE3.from_pos_quat(record["position"], record["quaternion_xyzw"])
+    assert gripper_clear_of_box(written, np.zeros(3), np.array([0.20, 0.06, 0.25]) / 2)
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "wrote" in r.output
 
@@ -109,6 +113,8 @@ def test_sampled_grasps_feed_adapt_grasp(tmp_path):
     assert r.exit_code == 0, r.output
     record = json.loads(out.read_text())
     assert record["collision_free"] is True
+    written = SE3.from_pos_quat(record["position"], record["quaternion_xyzw"])
+    assert gripper_clear_of_box(written, np.zeros(3), np.array([0.20, 0.06, 0.25]) / 2)
 
 
 def test_a_box_just_wider_than_the_opening_exits_2_with_one_line(tmp_path):

@@ -11,6 +11,8 @@ from demo2robot.cli import app
 from demo2robot.experiments import ExperimentOptions, run_experiments
 from demo2robot.grasp import load_gripper
 from demo2robot.sim.knowledge import perception_errors
+from demo2robot.sim.physics import FAILURES
+from demo2robot.sim.render import rendering_available
 
 
 def test_quick_experiment_writes_the_report(tmp_path):
@@ -20,30 +22,58 @@ def test_quick_experiment_writes_the_report(tmp_path):
     results = json.loads((out / "results.json").read_text())
     for key in ("tasks", "adapted", "unadapted", "cross_grasp", "execution_error_mm", "seconds"):
         assert key in results
+    assert isinstance(results["robot"], str) and results["robot"]
+    # the gaps are on by default, each a number named with its unit
+    gaps = results["sim_to_real"]
+    assert gaps and all(isinstance(v, float) and v > 0 for v in gaps.values())
+    assert all(name.rsplit("_", 1)[1] in ("deg", "mm", "pct") for name in gaps)
     assert results["tasks"] == ["cereal", "slide"]
+    for method in ("adapted", "unadapted"):
+        for task in results["tasks"]:
+            record, runs = results[method][task], results["trials"][task][method]
+            check_record(record, runs)
     for task in results["tasks"]:
-        # the seeded outcome of the approach (the baseline's is the paper's question, not a pin)
-        assert results["adapted"][task] == {"trials": 1, "successes": 1}
-        assert results["unadapted"][task]["trials"] == 1
         assert set(results["cross_grasp"][task]) == {*results["tasks"], "average"}
-        assert results["cross_grasp"][task][task]  # the diagonal is the approach
-    # Fig. 7 is for the tasks a mechanism constrains
+    # Fig. 7 is for the tasks a mechanism constrains, over the executions that held on
     assert set(results["execution_error_mm"]) == {"slide"}
-    for method in ("corrected", "interpolated"):
+    for method, name in (("corrected", "adapted"), ("interpolated", "interpolated")):
         error = results["execution_error_mm"]["slide"][method]
-        assert error["executions"] == 1  # both held the handle
-        assert 0 <= error["mean"] <= error["max"]
-        assert error["mean"] < 5  # mm
-        assert len(error["curve"]) == ExperimentOptions().curve_points
+        runs = results["trials"]["slide"][name]
+        assert error["executions"] == sum(t["grasped"] and t["held"] for t in runs)
+        if error["executions"]:
+            assert 0 <= error["mean"] <= error["max"]
+            assert len(error["curve"]) == ExperimentOptions().curve_points
     readme = (out / "README.md").read_text()
-    assert "Table I" in readme
+    assert "Table I" in readme and "Where this differs from the paper" in readme
     for name in ("fig2_slide.png", "fig4_cereal.png", "fig6_cereal.png", "fig7.png"):
         assert (out / name).stat().st_size > 1000
         assert f"]({name})" in readme
-    # the snapshots are there, or the report says why not
-    assert (out / "fig5_slide.png").exists() or "Snapshots of the executions" in readme
+    # the snapshots are there where this machine renders, else the report says why
+    if rendering_available()[0]:
+        assert (out / "fig5_slide.png").stat().st_size > 1000
+    else:
+        assert not (out / "fig5_slide.png").exists() and "were skipped" in readme
     # the progress folder is gone once the report is complete
     assert not (tmp_path / ".report.progress").exists()
+
+
+def check_record(record, runs):
+    """A method's record on a task against its executions, recounted here."""
+    n, k = len(runs), sum(t["success"] for t in runs)
+    assert record["n"] == record["trials"] == n and record["successes"] == k
+    low, high = record["wilson95"]
+    assert 0.0 <= low <= k / n <= high <= 1.0 and high - low > 0.2  # wide for few trials
+    failures = [t["failure"] for t in runs if t["failure"] is not None]
+    assert record["failures"] == {f: failures.count(f) for f in set(failures)}
+    for t in runs:
+        assert (t["failure"] is None) == t["success"]
+        assert t["failure"] in (None, *FAILURES)
+        if t["failure"] == "no_grasp":
+            assert not t["grasped"]
+        if t["failure"] == "collision":
+            assert t["collided"]
+        assert len(t["placement"]) == 7
+        assert np.linalg.norm(t["placement"][3:]) == pytest.approx(1.0, abs=1e-5)
 
 
 def test_an_interrupted_run_resumes_from_its_finished_parts(tmp_path, monkeypatch):
@@ -64,7 +94,7 @@ def test_an_interrupted_run_resumes_from_its_finished_parts(tmp_path, monkeypatc
 
     monkeypatch.setattr(experiments, "learn", counting_learn)
     second = run_experiments(options, work=work)
-    assert calls == [{"corrected": False, "adapted": False, "grasp": None}]
+    assert calls == [{"corrected": False, "adapted": False, "grasp": None, "hand_at": "flange"}]
     # the same results; the time is the work of every part, the resumed ones' included
     seconds = first.pop("seconds"), second.pop("seconds")
     assert second == first

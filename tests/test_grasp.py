@@ -77,7 +77,6 @@ def test_box_grasp_moves_the_palm_out_and_centres_the_box(box):
     demo = demonstrations([-0.07, 0.012, 0.05])
     assert collides(box, PR2, SE3.from_pos_quat([-0.07, 0.012, 0.05], APPROACH_X.as_quat()))
     res = adapt_grasp(demo, box, PR2)
-    assert res.collision_free and res.object_in_gripper
     assert gripper_clear_of_box(res.grasp, np.zeros(3), BOX_SIZE / 2)  # independent of fcl
     R, t = res.grasp.rotation[0], res.grasp.translation[0]
     # the box's centre lies between the fingers: along the closing axis within 1 cm
@@ -108,7 +107,6 @@ def test_handle_grasp_closes_around_the_bar_clear_of_the_panel():
     # the hand is demonstrated 3 cm past the bar: fingers there would hit the panel
     demo = demonstrations([-0.02, 0.005, 0.02])
     res = adapt_grasp(demo, model, PR2)
-    assert res.collision_free and res.object_in_gripper
     R, t = res.grasp.rotation[0], res.grasp.translation[0]
     bar_axis_point = np.array([-0.05, 0.0, t[2]])
     assert abs((bar_axis_point - t) @ R[:, 1]) < 0.01  # the bar between the fingers
@@ -125,8 +123,8 @@ def test_weight_moves_between_the_demonstration_and_grasp_quality(box):
     demo = demonstrations([-0.09, 0.004, 0.0], noise=0.001)
     tcp_only = dataclasses.replace(PR2, tcp_in_flange=None)
     results = {w: adapt_grasp(demo, box, tcp_only, GraspOptions(w=w)) for w in (0.0, 0.5, 1.0)}
-    for r in results.values():
-        assert r.collision_free
+    for r in results.values():  # by the boxes' separating axes, not the result's own flag
+        assert gripper_clear_of_box(r.grasp, np.zeros(3), BOX_SIZE / 2)
     d_d = [results[w].d_d for w in (0.0, 0.5, 1.0)]
     d_g = [results[w].d_g for w in (0.0, 0.5, 1.0)]
     assert d_d[0] <= d_d[1] + 1e-4 <= d_d[2] + 2e-4  # closeness to the demonstrations falls

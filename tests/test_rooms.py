@@ -28,7 +28,7 @@ SEEN_BY_THE_ROBOT = ("tracker.py", "knowledge.py")
 #: the one function of experiments.py that learns for the robot, and all it may be handed:
 #: the demonstrations' folders, the given mesh, the perceived poses, its gripper, the method
 ROBOT_SIDE = "learn_and_plan"
-ROBOT_INPUTS = {"folders", "mesh", "perceived", "spec", "corrected", "adapted", "grasp"}
+ROBOT_INPUTS = {"folders", "mesh", "perceived", "spec", "corrected", "adapted", "hand_at", "grasp"}
 
 
 def _module_name(path: Path, root: Path) -> str:

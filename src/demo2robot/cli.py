@@ -690,6 +690,16 @@ def experiment_cmd(
     restart: Annotated[
         bool, typer.Option(help="Discard the progress of an interrupted run.")
     ] = False,
+    gaps: Annotated[
+        bool,
+        typer.Option(
+            help="The sim-to-real gaps between the world and what the robot is given "
+            "(marker mount, mesh error, tracker bias, slip, physics spread)."
+        ),
+    ] = True,
+    tcp_baseline: Annotated[
+        bool, typer.Option(help="Also the baseline with the TCP, not the flange, at the hand.")
+    ] = False,
 ) -> None:
     """Re-run the paper's experiments in MuJoCo physics: success with and without the
     approach, Table I, Fig. 7.
@@ -715,6 +725,7 @@ def experiment_cmd(
     )
     from demo2robot.io.outputs import atomic_directory, output_directory
     from demo2robot.sim.render import rendering_available
+    from demo2robot.sim.sim_to_real import SimToReal
 
     chosen = tuple(t.strip() for t in tasks.split(",")) if tasks else None
     base = (
@@ -723,7 +734,13 @@ def experiment_cmd(
         else ExperimentOptions()
     )
     try:
-        options = dataclasses.replace(base, seed=seed, tasks=chosen or base.tasks)
+        options = dataclasses.replace(
+            base,
+            seed=seed,
+            tasks=chosen or base.tasks,
+            gaps=base.gaps if gaps else SimToReal.none(),
+            tcp_baseline=tcp_baseline,
+        )
     except ValueError as exc:
         raise InputError(str(exc)) from None
     out = output_directory(out)  # a bad -o now, not after the work

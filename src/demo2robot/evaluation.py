@@ -223,3 +223,40 @@ def door_arc_check(
         opening=float(geometry.opening_angle),
         max_step=float(steps[max(inside[0] - 1, 0) : inside[-1] + 1].max()),
     )
+
+
+#: the standard normal's 97.5 % quantile: a two-sided 95 % interval
+Z95 = 1.959963984540054
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson's score interval of a success rate (95 % by default).
+
+    Unlike the normal approximation it stays inside [0, 1] and is not empty at 0 or ``n``
+    successes, the outcomes a handful of robot trials often has (0 of 10 gives [0, 0.28]).
+
+    Parameters
+    ----------
+    successes : int
+        0 <= successes <= n.
+    n : int
+        Trials, >= 0 (0 gives [0, 1]: nothing is known).
+    z : float
+        The normal quantile of the interval's confidence.
+
+    Returns
+    -------
+    (low, high) : tuple of float
+    """
+    if n < 0 or not 0 <= successes <= n:
+        raise ValueError(f"need 0 <= successes <= n, got {successes} of {n}")
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    # at 0 or n successes the bound is exactly 0 or 1 (the formula gives it up to rounding)
+    low = 0.0 if successes == 0 else float(centre - half)
+    high = 1.0 if successes == n else float(centre + half)
+    return low, high

@@ -41,6 +41,7 @@ from scipy.spatial.transform import Rotation
 import demo2robot
 from demo2robot.correct.problem import mean_pose
 from demo2robot.errors import InputError
+from demo2robot.evaluation import wilson_interval
 from demo2robot.grasp import GripperSpec, ObjectModel, load_gripper, object_from_mesh
 from demo2robot.io.outputs import grasp_record, pose_from_record
 from demo2robot.io.tum import read_trajectory
@@ -51,20 +52,57 @@ from demo2robot.sim import TASKS, Geometry, TrackerOptions, moved, write_demonst
 from demo2robot.sim.knowledge import given_mesh, perceived_poses, perception_errors
 from demo2robot.sim.physics import (
     Execution,
+    Scene,
     build_scene,
     error_profile,
     execute,
+    outcome,
     path_distance,
-    succeeded,
 )
+from demo2robot.sim.sim_to_real import SimToReal
+from demo2robot.sim.tasks import PhysicsParameters, drawn_physics
 
 if TYPE_CHECKING:
     import mujoco
 
+#: the robot of the experiments (``results.json``'s ``robot``): for now the PR2's gripper,
+#: free-floating, welded to its commanded pose with an arm's compliance
+ROBOT = "pr2 gripper (free-floating)"
 #: the tasks whose motion a mechanism constrains: Fig. 7's
 CONSTRAINED_TASKS = ("door", "drawer", "slide")
-#: (name, learnt from corrected trajectories, grasp adapted)
-METHODS = (("adapted", True, True), ("unadapted", False, False), ("interpolated", False, True))
+
+
+@dataclass(frozen=True)
+class Method:
+    """How a model is learnt (:func:`demo2robot.pipeline.learn`'s switches).
+
+    Attributes
+    ----------
+    name : str
+        Its key in ``results.json``.
+    corrected : bool
+        From the corrected trajectories (else the time-matched, interpolated ones).
+    adapted : bool
+        With grasp adaption (else the gripper's ``hand_at`` frame at the hand, §VI-A).
+    hand_at : str
+        ``"flange"`` (the paper's: the gripper's own frame) or ``"tcp"``.
+    """
+
+    name: str
+    corrected: bool
+    adapted: bool
+    hand_at: str = "flange"
+
+
+#: the approach, the paper's baseline without it (§VI-A), and Fig. 7's interpolated tracks
+#: with grasp adaption (§VI-C, on :data:`CONSTRAINED_TASKS` only)
+METHODS = (
+    Method("adapted", True, True),
+    Method("unadapted", False, False),
+    Method("interpolated", False, True),
+)
+#: the baseline with the TCP (between the fingertips) at the hand instead of the flange
+UNADAPTED_TCP = Method("unadapted_tcp", False, False, "tcp")
 #: fractions of an execution at which snapshots are taken
 SNAPSHOT_AT = (0.12, 0.35, 0.6, 0.97)
 
@@ -97,18 +135,25 @@ class ExperimentOptions:
     snapshots : bool
         Render pictures of one execution per task (needs offscreen rendering).
     seed : int
+    gaps : SimToReal
+        The sim-to-real gaps between the world and what the robot is given (on by default;
+        ``SimToReal.none()`` for none).
+    tcp_baseline : bool
+        Also run the baseline with the TCP at the hand (``unadapted_tcp``).
     """
 
     tasks: tuple[str, ...] = TASKS
     demonstrations: int = 3
-    executions: int = 5
-    shift: float = 0.1
-    turn: float = float(np.deg2rad(15.0))
+    executions: int = 10
+    shift: float = 0.15
+    turn: float = float(np.deg2rad(25.0))
     hand_gap: float | None = 1.0
     look_frames: int = 30
     curve_points: int = 50
     snapshots: bool = False
     seed: int = 0
+    gaps: SimToReal = field(default_factory=SimToReal)
+    tcp_baseline: bool = False
 
     def __post_init__(self) -> None:
         unknown = [t for t in self.tasks if t not in TASKS]
@@ -146,7 +191,25 @@ def placements(options: ExperimentOptions, about: np.ndarray) -> list[SE3]:
 
 @dataclass(frozen=True)
 class Trial:
-    """One execution."""
+    """One execution.
+
+    Attributes
+    ----------
+    success : bool
+        No failure.
+    failure : str or None
+        The first failure in time (:func:`demo2robot.sim.physics.outcome`): ``no_grasp``,
+        ``collision``, ``not_done`` (or ``unreachable``, the planner's).
+    placement : list of 7 float
+        The object's start pose in the world (x y z qx qy qz qw).
+    grasped, held, collided : bool
+    travel_fraction : float
+        The articulation's travel over the demonstrated one (0 for a carried object).
+    error_mean_mm, error_max_mm : float
+        The executed TCP's distance to the commanded path (Fig. 7).
+    curve_mm : list of float
+        Mean execution error over equal parts of the commanded path's length.
+    """
 
     success: bool
     grasped: bool
@@ -155,22 +218,26 @@ class Trial:
     travel_fraction: float
     error_mean_mm: float
     error_max_mm: float
-    #: mean execution error (mm) over equal parts of the commanded path's length
     curve_mm: list[float] = field(default_factory=list)
+    failure: str | None = None
+    placement: list[float] = field(default_factory=list)
 
 
-def _trial(run: Execution, options: ExperimentOptions, success: bool, travel: float) -> Trial:
+def _trial(run: Execution, scene: Scene, start: SE3, options: ExperimentOptions) -> Trial:
     err = path_distance(run.tcp, run.commanded.translation) * 1e3
     _, curve = error_profile(run.tcp, run.commanded.translation, options.curve_points)
+    failure = outcome(run, scene)
     return Trial(
-        success=success,
+        success=failure is None,
         grasped=run.grasped,
         held=run.held,
         collided=bool(run.collisions),
-        travel_fraction=travel,
+        travel_fraction=run.travel / scene.demonstrated_travel if scene.joint else 0.0,
         error_mean_mm=float(err.mean()),
         error_max_mm=float(err.max()),
         curve_mm=[round(float(v), 4) for v in curve * 1e3],
+        failure=failure,
+        placement=[round(float(v), 6) for v in start.as_array()[0]],
     )
 
 
@@ -178,7 +245,8 @@ def _trial(run: Execution, options: ExperimentOptions, success: bool, travel: fl
 class _Task:
     """One task: its world and what its robot is given, shared by its methods.
 
-    ``geometry`` and ``where`` (the scene's placements in the executions) are the world's;
+    ``geometry``, ``where`` (the scene's placements in the executions) and ``physics`` (each
+    execution's drawn physical parameters) are the world's;
     the robot's side (:func:`learn_and_plan`) is handed only ``folders`` (the tracker's files
     of the demonstrations), ``model`` (the given mesh) and ``perceived`` (the object's start
     pose before each execution as the robot sees it), both from :mod:`demo2robot.sim.knowledge`.
@@ -187,6 +255,7 @@ class _Task:
     name: str
     geometry: Geometry
     where: list[SE3]
+    physics: list[PhysicsParameters]
     folders: list[Path]
     model: ObjectModel
     perceived: SE3
@@ -200,6 +269,7 @@ def learn_and_plan(
     *,
     corrected: bool = True,
     adapted: bool = True,
+    hand_at: str = "flange",
     grasp: SE3 | None = None,
 ) -> tuple[LearnedTask, list[RobotTrajectory]]:
     """The robot's side of the experiments: learn a task and plan its executions.
@@ -208,7 +278,7 @@ def learn_and_plan(
     demonstration folders (the tracker's files), the object's mesh as it is given
     (:func:`demo2robot.sim.knowledge.given_mesh`), the object's start pose before each
     execution as it perceives it (:func:`demo2robot.sim.knowledge.perceived_poses`) and its
-    own gripper. ``corrected``, ``adapted`` and ``grasp`` choose the method
+    own gripper. ``corrected``, ``adapted``, ``hand_at`` and ``grasp`` choose the method
     (:func:`demo2robot.pipeline.learn`).
 
     Parameters
@@ -227,7 +297,9 @@ def learn_and_plan(
     plans : list of RobotTrajectory
         The motion generated for each perceived pose, in order.
     """
-    learned = learn(folders, mesh, spec, corrected=corrected, adapted=adapted, grasp=grasp)
+    learned = learn(
+        folders, mesh, spec, corrected=corrected, adapted=adapted, grasp=grasp, hand_at=hand_at
+    )
     return learned, [learned.model.generate(perceived[i]) for i in range(len(perceived))]
 
 
@@ -239,29 +311,29 @@ def _run(
     done: Callable[[], None],
     snapshot: Callable[[Geometry], Callable[[float, Any, Any], None] | None] | None = None,
     *,
-    corrected: bool = True,
-    adapted: bool = True,
+    method: Method = METHODS[0],
     grasp: SE3 | None = None,
 ) -> tuple[LearnedTask, list[Trial]]:
     """A method on a task: the robot learns and plans (:func:`learn_and_plan`), then each
-    plan is executed in the world, the scene at its placement."""
+    plan is executed in the world, the scene at its placement with that execution's drawn
+    physics (the same for every method)."""
     learned, plans = learn_and_plan(
         task.folders,
         task.model,
         task.perceived[:executions],
         spec,
-        corrected=corrected,
-        adapted=adapted,
+        corrected=method.corrected,
+        adapted=method.adapted,
+        hand_at=method.hand_at,
         grasp=grasp,
     )
     trials = []
     for i, (placement, traj) in enumerate(zip(task.where[:executions], plans, strict=True)):
         scene_geometry = moved(task.geometry, placement)
-        scene = build_scene(scene_geometry, spec, traj.tcp[0])
+        scene = build_scene(scene_geometry, spec, traj.tcp[0], task.physics[i])
         observe = snapshot(scene_geometry) if snapshot is not None and i == 0 else None
         run = execute(scene, traj, spec, observe=observe)
-        travel = run.travel / scene.demonstrated_travel if scene.joint else 0.0
-        trials.append(_trial(run, options, succeeded(run, scene), travel))
+        trials.append(_trial(run, scene, placement @ task.geometry.pose_at([0.0]), options))
         done()
     return learned, trials
 
@@ -305,13 +377,14 @@ class Checkpoint:
         return None if self.folder is None else self.folder / name
 
 
-def _methods(task: str) -> list[tuple[str, bool, bool]]:
-    return [m for m in METHODS if m[0] != "interpolated" or task in CONSTRAINED_TASKS]
+def _methods(task: str, options: ExperimentOptions) -> list[Method]:
+    methods = [m for m in METHODS if m.name != "interpolated" or task in CONSTRAINED_TASKS]
+    return methods + ([UNADAPTED_TCP] if options.tcp_baseline else [])
 
 
 def total_executions(options: ExperimentOptions) -> int:
     """How many executions :func:`run_experiments` makes in all (for a progress bar)."""
-    per_method = sum(len(_methods(t)) for t in options.tasks) * options.executions
+    per_method = sum(len(_methods(t, options)) for t in options.tasks) * options.executions
     return per_method + len(options.tasks) * (len(options.tasks) + 1)
 
 
@@ -440,33 +513,38 @@ def run_experiments(
     offsets: dict[str, SE3] = {}
     hands: dict[str, SE3] = {}
     tasks: dict[str, _Task] = {}
+    spread = opt.gaps.physics_spread_pct
     with tempfile.TemporaryDirectory() as tmp:
         for name in opt.tasks:
             seeds = range(opt.seed, opt.seed + opt.demonstrations)
             geometry, folders = write_demonstrations(
-                name, Path(tmp) / name, seeds, hand_gap=opt.hand_gap
+                name, Path(tmp) / name, seeds, hand_gap=opt.hand_gap, gaps=opt.gaps
             )
             start = geometry.pose_at([0.0])
-            model = object_from_mesh(given_mesh(geometry), name=name)
+            model = object_from_mesh(given_mesh(geometry, opt.gaps, seed=opt.seed), name=name)
             where = placements(opt, start.translation[0])
             errors = perception_errors(opt.executions, opt.look_frames, opt.seed)
             seen = perceived_poses([placement @ start for placement in where], errors)
-            task = tasks[name] = _Task(name, geometry, where, folders, model, seen)
+            index = TASKS.index(name)
+            physics = [
+                drawn_physics(geometry, np.random.default_rng([opt.seed, 13, index, i]), spread)
+                for i in range(opt.executions)
+            ]
+            task = tasks[name] = _Task(name, geometry, where, physics, folders, model, seen)
             trials[name] = {}
-            for method, corrected, adapted in _methods(name):
+            for way in _methods(name, opt):
+                method = way.name
 
-                def job(
-                    task: _Task = task, method: str = method, c: bool = corrected, a: bool = adapted
-                ) -> dict[str, Any]:
-                    say(f"{task.name}: {method}", finished[0])
-                    ours = method == "adapted"
+                def job(task: _Task = task, way: Method = way) -> dict[str, Any]:
+                    say(f"{task.name}: {way.name}", finished[0])
+                    ours = way.name == "adapted"
                     shots = _Snapshots(task.name, work) if ours and opt.snapshots and work else None
                     observer = shots.observer if shots is not None else None
                     learned, runs = _run(
-                        task, spec, opt, opt.executions, done, observer, corrected=c, adapted=a
+                        task, spec, opt, opt.executions, done, observer, method=way
                     )
                     record: dict[str, Any] = {
-                        "method": method,
+                        "method": way.name,
                         "trials": [dataclasses.asdict(t) for t in runs],
                     }
                     if ours:
@@ -517,8 +595,16 @@ def _results(
     trials: dict[str, dict[str, list[Trial]]],
     cross: dict[str, dict[str, bool]],
 ) -> dict[str, Any]:
-    def record(runs: list[Trial]) -> dict[str, int]:
-        return {"trials": len(runs), "successes": sum(t.success for t in runs)}
+    def record(runs: list[Trial]) -> dict[str, Any]:
+        n, k = len(runs), sum(t.success for t in runs)
+        failures = [t.failure for t in runs if t.failure is not None]
+        return {
+            "trials": n,
+            "n": n,
+            "successes": k,
+            "wilson95": [round(v, 4) for v in wilson_interval(k, n)],
+            "failures": {f: failures.count(f) for f in sorted(set(failures))},
+        }
 
     def errors(runs: list[Trial]) -> dict[str, Any]:
         # only executions that held the handle to the end: one that missed it moves freely
@@ -534,10 +620,15 @@ def _results(
         }
 
     constrained = [t for t in opt.tasks if t in CONSTRAINED_TASKS]
+    methods = {
+        m: {t: record(trials[t][m]) for t in opt.tasks if m in trials[t]}
+        for m in dict.fromkeys(m for t in opt.tasks for m in trials[t])
+    }
     return {
         "tasks": list(opt.tasks),
-        "adapted": {t: record(trials[t]["adapted"]) for t in opt.tasks},
-        "unadapted": {t: record(trials[t]["unadapted"]) for t in opt.tasks},
+        "robot": ROBOT,
+        "sim_to_real": opt.gaps.record(),
+        **methods,
         "cross_grasp": cross,
         "execution_error_mm": {
             t: {
@@ -587,6 +678,39 @@ PAPER = {
 }
 
 
+def differences(results: dict[str, Any]) -> list[str]:
+    """The outcomes that differ from the paper's, each with what the executions measured:
+    how many of them failed and how (their first failure), and where the paper's rate lies
+    outside the 95 % interval. Bullets of Markdown."""
+    out = []
+    papers: dict[str, int] = {"adapted": 5, "unadapted": 0}  # of 5, every task (§VI-A)
+    for method, paper in papers.items():
+        for task, r in results.get(method, {}).items():
+            n = r.get("n", r["trials"])
+            low, high = r.get("wilson95", (0.0, 1.0))
+            rate = paper / 5
+            if r["successes"] / max(n, 1) == rate:
+                continue
+            why = ", ".join(f"{v} {k}" for k, v in r.get("failures", {}).items())
+            outside = "outside" if not low <= rate <= high else "inside"
+            out.append(
+                f"- **{task}, {method}**: {r['successes']} of {n} against the paper's "
+                f"{paper} of 5 (the paper's rate is {outside} our 95 % interval "
+                f"{low:.2f}–{high:.2f})" + (f"; failures: {why}." if why else ".")
+            )
+    table: dict[str, dict[str, int]] = PAPER["cross_grasp"]  # type: ignore[assignment]
+    for task, row in results.get("cross_grasp", {}).items():
+        flipped = [
+            s for s, ok in row.items() if s in table.get(task, {}) and ok != bool(table[task][s])
+        ]
+        if flipped and set(results.get("tasks", [])) == set(TASKS):
+            out.append(
+                f"- **Table I, {task}**: the grasps of {', '.join(flipped)} differ from the "
+                "paper's (one execution per cell)."
+            )
+    return out
+
+
 def _mark(ok: bool) -> str:
     return "○" if ok else "-"
 
@@ -604,21 +728,45 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
         f"{np.rad2deg(opts.get('turn', 0)):.0f} degrees, seed {opts.get('seed', '?')}. "
         f"Took {results.get('seconds', float('nan')):.0f} s.",
         "",
+        f"Robot: {results.get('robot', '?')}. Sim-to-real gaps: "
+        + (", ".join(f"{k} {v:g}" for k, v in results.get("sim_to_real", {}).items()) or "none")
+        + ".",
+        "",
         "## 1. Success with and without the approach",
         "",
-        "With: trajectory correction and grasp adaption. Without: the interpolated hand "
-        "trajectory, the gripper where the hand was. Paper: 5 of 5 with, 0 of 5 without, "
-        "for every task.",
+        "With: trajectory correction and grasp adaption. Without (the paper's baseline): the "
+        "interpolated hand trajectory, no grasp adaption, the gripper's own frame (the "
+        "flange) where the hand marker was. Successes of n executions, the 95 % Wilson "
+        "interval, and the first failure of each failed execution. Paper: 5 of 5 with, 0 of "
+        "5 without, for every task.",
         "",
-        "| task | with the approach | paper | without | paper |",
-        "| --- | --- | --- | --- | --- |",
+        "| task | with the approach | 95 % | failures | paper | without | 95 % | failures "
+        "| paper |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+
+    def rate_cells(r: dict[str, Any]) -> str:
+        n = r.get("n", r["trials"])
+        low, high = r.get("wilson95", (float("nan"), float("nan")))
+        why = ", ".join(f"{k} {v}" for k, v in r.get("failures", {}).items()) or "-"
+        return f"{r['successes']} / {n} | {low:.2f}–{high:.2f} | {why}"
+
     for t in tasks:
         a, u = results["adapted"][t], results["unadapted"][t]
         lines.append(
-            f"| {t} | {a['successes']} / {a['trials']} | {PAPER['adapted']} / 5 | "
-            f"{u['successes']} / {u['trials']} | {PAPER['unadapted']} / 5 |"
+            f"| {t} | {rate_cells(a)} | {PAPER['adapted']} / 5 | {rate_cells(u)} | "
+            f"{PAPER['unadapted']} / 5 |"
         )
+    if "unadapted_tcp" in results:
+        lines += [
+            "",
+            "Without, the TCP (between the fingertips) at the hand instead of the flange "
+            "(`unadapted_tcp`, not the paper's):",
+            "",
+            "| task | successes | 95 % | failures |",
+            "| --- | --- | --- | --- |",
+        ]
+        lines += [f"| {t} | {rate_cells(results['unadapted_tcp'][t])} |" for t in tasks]
     sources = list(next(iter(results["cross_grasp"].values())).keys()) if tasks else []
     all_tasks = set(tasks) == set(TASKS)
     lines += [
@@ -665,6 +813,8 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
     for t, e in results["execution_error_mm"].items():
         row = f"{error_cells(e['corrected'])} | {error_cells(e['interpolated'])}"
         lines.append(f"| {t} | {row} |")
+    lines += ["", "## Where this differs from the paper", ""]
+    lines += differences(results) or ["Nowhere in these runs."]
     if figures:
         lines += ["", "## Figures", ""]
         lines += [f"![{name}]({name})" for name in figures]
