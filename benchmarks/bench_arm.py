@@ -28,18 +28,15 @@ Run
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from importlib.metadata import version
 from pathlib import Path
 
-import mujoco
 import numpy as np
+from machine import machine
 from scipy.spatial.transform import Rotation
 
 from demo2robot.arm import joint_trajectory, load_robot, tcp_pose
@@ -102,11 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
-    print(
-        f"machine: {platform.platform()} | Python {platform.python_version()} | "
-        f"numpy {np.__version__} | mujoco {mujoco.__version__} | "
-        f"mink {version('mink')} | {os.cpu_count()} CPUs"
-    )
+    print("machine:", machine("numpy", "mujoco", "mink"))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run = learn_example(Path(tmp))

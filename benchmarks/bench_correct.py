@@ -58,9 +58,6 @@ given; 2 if gtsam is not installed, 3 if the two graphs disagree on the initial 
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -68,6 +65,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
+from machine import machine
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
@@ -475,27 +473,6 @@ class SizeResult:
         return max(abs(c - r.final_cost) / r.final_cost for r in self.gtsam_runs)
 
 
-def machine() -> str:
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = os.cpu_count() or 0
-    versions = " | ".join(
-        f"{pkg} {importlib.metadata.version(pkg)}" for pkg in ("numpy", "scipy", "gtsam")
-    )
-    threads = ", ".join(
-        f"{v}={os.environ[v]}"
-        for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-        if v in os.environ
-    )
-    return (
-        f"{platform.platform()} | {platform.machine()} {platform.processor() or ''}".rstrip()
-        + f" | {os.cpu_count()} CPUs ({usable} usable) | Python {platform.python_version()}"
-        + f" | {versions}"
-        + (f" | {threads}" if threads else "")
-    )
-
-
 def _position_rms(a: SE3, b: SE3) -> float:
     return float(np.sqrt(np.mean(np.sum((a.translation - b.translation) ** 2, axis=1))))
 
@@ -564,7 +541,7 @@ def measure(
 def report(results: Sequence[SizeResult]) -> bool:
     """Print the tables and the targets; True if every target passed."""
     print("\n" + "=" * 100)
-    print("machine:", machine())
+    print("machine:", machine("numpy", "scipy", "gtsam"))
     print("\nproblems")
     head = (
         f"{'n':>7} {'segments':>8} {'hand obs':>8} {'obj obs':>8} {'unary':>7} {'binary':>7} "

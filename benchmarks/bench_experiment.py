@@ -3,12 +3,12 @@
 What is measured
 ----------------
 :func:`demo2robot.experiments.run_experiments` with its default options (five tasks, three
-demonstrations each, five executions per method, Table I, Fig. 7), without the figures and the
-snapshots, so that the time is the science: simulating and correcting the demonstrations,
-adapting the grasps, fitting the models and the physics. Wall clock, one run, after an untimed
-warm-up (numba compiles or loads its kernels on first use). Prints the time of each part of the
-work, the results' tables, and the targets of issue 5 (PASS/FAIL): within 10 minutes, aiming at
-3.
+demonstrations each, ten executions per method, the sim-to-real gaps on, Table I, Fig. 7),
+without the figures and the snapshots, so that the time is the science: simulating and
+correcting the demonstrations, adapting the grasps, fitting the models and the physics. Wall
+clock, one run, after an untimed warm-up (numba compiles or loads its kernels on first use).
+Prints the time of each part of the work, the results' tables, and the target of issue 14
+(PASS/FAIL): within 5 minutes on 2 cores.
 
 Run
 ---
@@ -21,19 +21,15 @@ Run
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 from collections.abc import Sequence
 
-import mujoco
-import numpy as np
+from machine import machine
 
 from demo2robot.experiments import ExperimentOptions, report_markdown, run_experiments
 
-LIMIT_SECONDS = 600.0
-TARGET_SECONDS = 180.0
+TARGET_SECONDS = 300.0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -44,10 +40,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     options = ExperimentOptions(
         tasks=tuple(args.tasks.split(",")), executions=args.executions, snapshots=False
     )
-    print(
-        f"machine: {platform.platform()} | Python {platform.python_version()} | "
-        f"numpy {np.__version__} | mujoco {mujoco.__version__} | {os.cpu_count()} CPUs"
-    )
+    print("machine:", machine("numpy", "scipy", "mujoco"))
     warm = ExperimentOptions(tasks=("slide",), demonstrations=2, executions=1, snapshots=False)
     run_experiments(warm)
     parts: dict[str, float] = {}
@@ -69,9 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("time per part (the demonstrations of a task are simulated before its first part):")
     for what, seconds in parts.items():
         print(f"  {what:<28} {seconds:6.1f} s")
-    for name, limit in (("limit", LIMIT_SECONDS), ("target", TARGET_SECONDS)):
-        verdict = "PASS" if total <= limit else "FAIL"
-        print(f"{name}: [{verdict}] {total:.1f} s <= {limit:.0f} s")
+    verdict = "PASS" if total <= TARGET_SECONDS else "FAIL"
+    print(f"target: [{verdict}] {total:.1f} s <= {TARGET_SECONDS:.0f} s")
     return 0
 
 

@@ -53,7 +53,6 @@ import argparse
 import functools
 import json
 import os
-import platform
 import shutil
 import statistics
 import subprocess
@@ -65,6 +64,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from machine import machine
 from scipy.spatial.transform import Rotation
 
 from demo2robot.grasp import GraspResult, adapt_grasp, collides, load_gripper, object_from_mesh
@@ -251,11 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
 
-    print(
-        f"machine: {platform.platform()} | {platform.machine()} | "
-        f"Python {platform.python_version()} | numpy {np.__version__} | "
-        f"trimesh {trimesh.__version__} | {os.cpu_count()} CPUs"
-    )
+    print("machine:", machine("numpy", "trimesh", "python-fcl"))
     verdicts: list[bool] = []
     if args.objects:
         run("box", 12, 1)  # warm-up: numba compiles or loads its kernels

@@ -21,14 +21,12 @@ Run
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 import time
 from collections.abc import Sequence
 
-import numpy as np
+from machine import machine
 
 from demo2robot.grasp import object_from_mesh
 from demo2robot.pipeline import learn
@@ -46,10 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
 
-    print(
-        f"machine: {platform.platform()} | Python {platform.python_version()} | "
-        f"numpy {np.__version__} | {os.cpu_count()} CPUs"
-    )
+    print("machine:", machine("numpy", "scipy", "gmr"))
     with tempfile.TemporaryDirectory() as tmp:
         geometry, folders = write_demonstrations(
             args.task, tmp, range(args.demos), duration=args.duration

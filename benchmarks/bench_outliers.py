@@ -25,12 +25,10 @@ Run
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 from collections.abc import Sequence
 
-import numpy as np
+from machine import machine
 
 from demo2robot.correct import CorrectOptions, RobustOptions
 from demo2robot.evaluation import GroundTruth, gap_and_object_errors
@@ -56,10 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
-    print(
-        f"machine: {platform.platform()} | Python {platform.python_version()} | "
-        f"numpy {np.__version__} | {os.cpu_count()} CPUs"
-    )
+    print("machine:", machine("numpy", "scipy"))
     print(
         f"{'task':<7} {'seed':>4} {'kernel':<7} {'gap mm':>7} {'clean':>7} {'ratio':>6} "
         f"{'obj mm':>7} {'clean':>7} {'ratio':>6} {'found h/o':>10} {'injected':>9}"
