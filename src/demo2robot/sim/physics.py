@@ -38,7 +38,14 @@ from demo2robot.sim.meshes import (
     object_parts,
     target_region,
 )
-from demo2robot.sim.robot import ArmHandles, ArmOptions, JointSchedule, add_arm, insert_dwells
+from demo2robot.sim.robot import (
+    ArmHandles,
+    ArmOptions,
+    JointSchedule,
+    add_arm,
+    dwells,
+    insert_dwells,
+)
 from demo2robot.sim.tasks import (
     Articulation,
     BowlGeometry,
@@ -465,24 +472,11 @@ class _Watch:
 
 def _with_dwells(traj: RobotTrajectory, dwell: float) -> tuple[FloatArray, SE3, NDArray[np.bool_]]:
     """The commanded schedule: the trajectory from time 0, held still for ``dwell`` seconds
-    wherever the gripper closes or opens (it does so at the last pose before the change)."""
+    wherever the gripper closes or opens (it does so just after the last pose before the
+    change, so that the poses' times increase strictly for their interpolation)."""
     t = np.asarray(traj.timestamps, dtype=np.float64) - traj.timestamps[0]
-    closed = np.asarray(traj.gripper_closed, dtype=bool)
-    times: list[float] = []
-    index: list[int] = []
-    states: list[bool] = []
-    shift = 0.0
-    for i in range(len(t)):
-        if i and closed[i] != closed[i - 1]:
-            for extra in (1e-6, dwell):  # the new state from just after the old pose, held
-                times.append(t[i - 1] + shift + extra)
-                index.append(i - 1)
-                states.append(bool(closed[i]))
-            shift += dwell
-        times.append(t[i] + shift)
-        index.append(i)
-        states.append(bool(closed[i]))
-    return np.asarray(times), traj.tcp[np.asarray(index)], np.asarray(states)
+    times, index, states = dwells(t, traj.gripper_closed, dwell, lead=1e-6)
+    return times, traj.tcp[index], states
 
 
 def execute(

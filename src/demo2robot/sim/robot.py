@@ -725,28 +725,55 @@ class ArmRun:
     commands: ArmCommands = field(repr=False)
 
 
-def insert_dwells(schedule: JointSchedule, dwell: float) -> JointSchedule:
-    """The schedule held still for ``dwell`` seconds wherever the gripper closes or opens (at
-    the last stamp before the change, with the new state), later stamps shifted by the dwells
-    before them: the robot stops to grasp and to release."""
-    t, q, c = schedule.times, schedule.joints, schedule.closed
-    times: list[float] = []
+def dwells(
+    times: ArrayLike, closed: ArrayLike, dwell: float, lead: float = 0.0
+) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.bool_]]:
+    """A schedule held still for ``dwell`` seconds wherever the gripper closes or opens: at
+    the last stamp before the change, with the new state, later stamps shifted by the dwells
+    before them (the robot stops to grasp and to release).
+
+    Parameters
+    ----------
+    times : array-like, shape (m,)
+        Non-decreasing, s.
+    closed : array-like of bool, shape (m,)
+    dwell : float
+        s.
+    lead : float
+        How long after the old stamp the new state starts (0: at it), s.
+
+    Returns
+    -------
+    times : ndarray, shape (k,)
+        The new schedule's times.
+    index : ndarray of int, shape (k,)
+        The stamp each of them holds (the pose or joints to take).
+    closed : ndarray of bool, shape (k,)
+    """
+    t = np.asarray(times, dtype=np.float64)
+    c = np.asarray(closed, dtype=bool)
+    out: list[float] = []
     index: list[int] = []
     states: list[bool] = []
     shift = 0.0
     for i in range(len(t)):
         if i and c[i] != c[i - 1]:
-            for extra in (0.0, dwell):
-                times.append(t[i - 1] + shift + extra)
+            for extra in (lead, dwell):
+                out.append(t[i - 1] + shift + extra)
                 index.append(i - 1)
                 states.append(bool(c[i]))
             shift += dwell
-        times.append(t[i] + shift)
+        out.append(t[i] + shift)
         index.append(i)
         states.append(bool(c[i]))
-    return JointSchedule(
-        np.asarray(times), q[np.asarray(index)], np.asarray(states), schedule.interpolation
-    )
+    return np.asarray(out), np.asarray(index, dtype=np.intp), np.asarray(states)
+
+
+def insert_dwells(schedule: JointSchedule, dwell: float) -> JointSchedule:
+    """The schedule held still for ``dwell`` seconds wherever the gripper closes or opens
+    (:func:`dwells`)."""
+    times, index, states = dwells(schedule.times, schedule.closed, dwell)
+    return JointSchedule(times, schedule.joints[index], states, schedule.interpolation)
 
 
 def run_joint_trajectory(
