@@ -6,15 +6,19 @@ the paper's Fig. 2 shows it), learnt in several ways, and each model is executed
 standing at varied poses, the robot seeing the object's start pose through its tracker's noise:
 
 * ``adapted``: the approach (trajectory correction and grasp adaption) against ``unadapted``,
-  learnt from the interpolated hand trajectory with the hand pose as the grasp (experiment 1);
+  the paper's baseline: learnt from the interpolated hand trajectory without grasp adaption,
+  the gripper's own frame (its flange) moved with the hand marker (experiment 1; with
+  ``tcp_baseline`` also ``unadapted_tcp``, the TCP at the hand);
 * ``cross_grasp``: the task executed with the hand-to-gripper offset of each task's
   adaption, and with their average (Table I);
 * ``execution_error_mm``: models from corrected and from interpolated trajectories, both with
   grasp adaption; the distance of the executed TCP to the commanded path (Fig. 7), on the
   tasks whose motion a mechanism constrains (door, drawer, slide).
 
-Every method sees the same demonstrations, the same object poses, the same perception noise
-and the same physics. The robot's side is one function, :func:`learn_and_plan`, handed only
+What the robot is given differs from the world by the sim-to-real gaps
+(:class:`~demo2robot.sim.sim_to_real.SimToReal`, on by default). Every method sees the same
+demonstrations, the same object poses, the same perception noise and the same physics (drawn
+per execution). The robot's side is one function, :func:`learn_and_plan`, handed only
 what a robot would have: the tracker's files, the given mesh and the perceived start poses
 (:mod:`demo2robot.sim.knowledge`); the world's geometry, the scene's placements and the
 physics stay on the other side (``tests/test_rooms.py`` checks this). Each finished unit of

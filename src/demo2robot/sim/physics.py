@@ -1,14 +1,20 @@
-"""MuJoCo scenes of the simulated tasks and a robot that executes TCP trajectories in them.
+"""MuJoCo scenes of the simulated tasks and the robots that execute plans in them.
 
-The robot is a free-floating parallel gripper with the geometry of a gripper spec (fingers and
-palm as in ``DESIGN.md``), welded with finite stiffness to a mocap body that follows the
-commanded TCP poses: a stand-in for an impedance-controlled arm. Its fingers are coupled (one
-equality, one force-limited position actuator), as a real parallel gripper's are. The objects
-hang on their articulation (a door on a damped hinge, a drawer or a sliding door on a damped
-slide) with friction, so that a motion that fights the constraint meets resistance; the carried
-objects (the cereal box, the bowl) stand free on a table, with a shelf or an open drawer as
-their target. The objects' masses and their articulations' ranges, damping and friction are
-the world's (:mod:`demo2robot.sim.tasks`), like their geometry.
+Two robots: the free-floating parallel gripper (:func:`build_scene`, :func:`execute`) with the
+geometry of a gripper spec (fingers and palm as in ``DESIGN.md``), welded with finite
+stiffness to a mocap body that follows the commanded TCP poses, a stand-in for an
+impedance-controlled arm; and the 7-DoF arm carrying that gripper (:func:`build_arm_scene`,
+:func:`execute_arm`, :mod:`demo2robot.sim.robot`), fixed at its base and driven through its
+joints. The fingers are coupled (one equality, one force-limited position actuator), as a real
+parallel gripper's are. The objects hang on their articulation (a door on a damped hinge, a
+drawer or a sliding door on a damped slide) with friction, so that a motion that fights the
+constraint meets resistance; the carried objects (the cereal box, the bowl) stand free on a
+table, with a shelf or an open drawer as their target. The objects' masses and their
+articulations' ranges, damping and friction are the world's (:mod:`demo2robot.sim.tasks`),
+like their geometry, or an execution's draw about them.
+
+An execution's outcome is its first failure in time (:func:`outcome`): a collision, no grasp,
+or the manipulation not done (:data:`FAILURES`; ``unreachable`` is the arm's planner's).
 
 All MuJoCo conventions live in :mod:`demo2robot.sim.mujoco_adapter`.
 """
