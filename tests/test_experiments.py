@@ -57,6 +57,22 @@ def test_quick_experiment_writes_the_report(tmp_path):
     assert not (tmp_path / ".report.progress").exists()
 
 
+def test_on_the_arm_every_execution_is_placed_in_its_base_frame_and_counted():
+    options = ExperimentOptions(tasks=("bowl",), demonstrations=2, executions=2, robot="panda")
+    results = run_experiments(options)
+    assert results["robot"] == "panda"
+    for method in ("adapted", "unadapted"):
+        runs = results["trials"]["bowl"][method]
+        check_record(results[method]["bowl"], runs)
+        for t in runs:
+            # the object's start in the arm's base frame, within the arm's reach of its
+            # shoulder (0.333 m up), in front of it
+            p = np.asarray(t["placement"][:3])
+            assert np.linalg.norm(p - [0.0, 0.0, 0.333]) < 1.2 and p[0] > 0.0
+            if t["failure"] == "unreachable":
+                assert not t["grasped"] and not t["collided"]
+
+
 def check_record(record, runs):
     """A method's record on a task against its executions, recounted here."""
     n, k = len(runs), sum(t["success"] for t in runs)

@@ -28,7 +28,17 @@ SEEN_BY_THE_ROBOT = ("tracker.py", "knowledge.py")
 #: the one function of experiments.py that learns for the robot, and all it may be handed:
 #: the demonstrations' folders, the given mesh, the perceived poses, its gripper, the method
 ROBOT_SIDE = "learn_and_plan"
-ROBOT_INPUTS = {"folders", "mesh", "perceived", "spec", "corrected", "adapted", "hand_at", "grasp"}
+ROBOT_INPUTS = {
+    "folders",
+    "mesh",
+    "perceived",
+    "spec",
+    "corrected",
+    "adapted",
+    "hand_at",
+    "grasp",
+    "robot",
+}
 
 
 def _module_name(path: Path, root: Path) -> str:
@@ -289,10 +299,13 @@ def test_a_room_that_reaches_the_physics_through_another_is_caught(tmp_path):
         ("mesh: ObjectModel,", "mesh: ObjectModel,\n    geometry: Geometry,"),
         ("    learned = learn(", "    moved\n    learned = learn("),
         ("task.model,", "task.geometry,"),
-        ("scene = build_scene(", "learn([], None)\n        scene = build_scene("),
         (
-            "scene = build_scene(",
-            "learned.model.generate(SE3.identity())\n        scene = build_scene(",
+            "            scene = build_scene(",
+            "            learn([], None)\n            scene = build_scene(",
+        ),
+        (
+            "            scene = build_scene(",
+            "            learned.model.generate(SE3.identity())\n            scene = build_scene(",
         ),
     ],
 )

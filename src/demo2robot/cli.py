@@ -700,6 +700,13 @@ def experiment_cmd(
     tcp_baseline: Annotated[
         bool, typer.Option(help="Also the baseline with the TCP, not the flange, at the hand.")
     ] = False,
+    robot: Annotated[
+        str,
+        typer.Option(
+            help="gripper (free-floating, welded to its commanded pose) or panda (the 7-DoF "
+            "arm, at a stand per task; a motion out of its reach fails as unreachable)."
+        ),
+    ] = "gripper",
 ) -> None:
     """Re-run the paper's experiments in MuJoCo physics: success with and without the
     approach, Table I, Fig. 7.
@@ -740,6 +747,7 @@ def experiment_cmd(
             tasks=chosen or base.tasks,
             gaps=base.gaps if gaps else SimToReal.none(),
             tcp_baseline=tcp_baseline,
+            robot=robot,
         )
     except ValueError as exc:
         raise InputError(str(exc)) from None

@@ -43,6 +43,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import demo2robot
+from demo2robot.arm import IKOptions, JointTrajectory, Robot, Unreachable, joint_trajectory
+from demo2robot.arm import load_robot as load_arm
 from demo2robot.correct.problem import mean_pose
 from demo2robot.errors import InputError
 from demo2robot.evaluation import wilson_interval
@@ -56,10 +58,13 @@ from demo2robot.sim import TASKS, Geometry, TrackerOptions, moved, write_demonst
 from demo2robot.sim.knowledge import given_mesh, perceived_poses, perception_errors
 from demo2robot.sim.physics import (
     Execution,
+    Plan,
     Scene,
+    build_arm_scene,
     build_scene,
     error_profile,
     execute,
+    execute_arm,
     outcome,
     path_distance,
 )
@@ -69,9 +74,22 @@ from demo2robot.sim.tasks import PhysicsParameters, drawn_physics
 if TYPE_CHECKING:
     import mujoco
 
-#: the robot of the experiments (``results.json``'s ``robot``): for now the PR2's gripper,
-#: free-floating, welded to its commanded pose with an arm's compliance
-ROBOT = "pr2 gripper (free-floating)"
+#: the robots of the experiments (``results.json``'s ``robot``): the PR2's gripper
+#: free-floating, welded to its commanded pose with an arm's compliance (the default for now),
+#: or the built-in 7-DoF panda carrying it
+ROBOTS = {"gripper": "pr2 gripper (free-floating)", "panda": "panda"}
+#: where the panda stands for each task, from the first demonstration's tracker files
+#: (:func:`arm_stand`): how far behind the hand's grasp point along its approach from rest,
+#: how far below it and how far to its left, m; measured to leave 11 (drawer) to 19 (bowl)
+#: of 20 placements fully in reach, cereal 7 (the shoulder-height hole of the panda's joint 6)
+STANDS = {
+    "cereal": (0.3, 0.0, 0.0),
+    "bowl": (0.3, 0.4, -0.2),
+    "door": (0.3, 0.0, 0.0),
+    "drawer": (0.6, 0.2, -0.2),
+    "slide": (0.6, 0.2, -0.2),
+}
+
 #: the tasks whose motion a mechanism constrains: Fig. 7's
 CONSTRAINED_TASKS = ("door", "drawer", "slide")
 
@@ -142,6 +160,9 @@ class ExperimentOptions:
     gaps : SimToReal
         The sim-to-real gaps between the world and what the robot is given (on by default;
         ``SimToReal.none()`` for none).
+    robot : str
+        ``"gripper"`` (the free-floating gripper) or ``"panda"`` (the arm, at
+        :data:`STANDS`).
     tcp_baseline : bool
         Also run the baseline with the TCP at the hand (``unadapted_tcp``).
     """
@@ -158,6 +179,7 @@ class ExperimentOptions:
     seed: int = 0
     gaps: SimToReal = field(default_factory=SimToReal)
     tcp_baseline: bool = False
+    robot: str = "gripper"
 
     def __post_init__(self) -> None:
         unknown = [t for t in self.tasks if t not in TASKS]
@@ -167,6 +189,8 @@ class ExperimentOptions:
             )
         if self.demonstrations < 1 or self.executions < 1 or self.look_frames < 1:
             raise ValueError("need at least one demonstration, execution and tracker frame")
+        if self.robot not in ROBOTS:
+            raise ValueError(f"robot must be one of {', '.join(ROBOTS)}, got {self.robot!r}")
 
     def key(self, gripper: GripperSpec) -> str:
         """A digest of everything that decides the results: these options (but
@@ -263,6 +287,7 @@ class _Task:
     folders: list[Path]
     model: ObjectModel
     perceived: SE3
+    robot: Robot | None = None
 
 
 def learn_and_plan(
@@ -275,15 +300,16 @@ def learn_and_plan(
     adapted: bool = True,
     hand_at: str = "flange",
     grasp: SE3 | None = None,
-) -> tuple[LearnedTask, list[RobotTrajectory]]:
+    robot: Robot | None = None,
+) -> tuple[LearnedTask, list[tuple[RobotTrajectory, JointTrajectory | None]]]:
     """The robot's side of the experiments: learn a task and plan its executions.
 
     It is handed what a real robot would have, and nothing of the simulated world: the raw
     demonstration folders (the tracker's files), the object's mesh as it is given
     (:func:`demo2robot.sim.knowledge.given_mesh`), the object's start pose before each
     execution as it perceives it (:func:`demo2robot.sim.knowledge.perceived_poses`) and its
-    own gripper. ``corrected``, ``adapted``, ``hand_at`` and ``grasp`` choose the method
-    (:func:`demo2robot.pipeline.learn`).
+    own gripper, and its arm (``robot``, at its base pose) if it has one. ``corrected``,
+    ``adapted``, ``hand_at`` and ``grasp`` choose the method (:func:`demo2robot.pipeline.learn`).
 
     Parameters
     ----------
@@ -295,16 +321,32 @@ def learn_and_plan(
         ``T_world_object`` as perceived before each execution, one per plan.
     spec : GripperSpec
 
+    robot : Robot, optional
+        The arm: each motion is planned for it (:func:`demo2robot.arm.joint_trajectory`).
+
     Returns
     -------
     learned : LearnedTask
-    plans : list of RobotTrajectory
-        The motion generated for each perceived pose, in order.
+    plans : list of (RobotTrajectory, JointTrajectory or None)
+        The motion generated for each perceived pose, in order, and its joints on the arm
+        (None without an arm, or where the motion leaves the arm's reach).
     """
     learned = learn(
         folders, mesh, spec, corrected=corrected, adapted=adapted, grasp=grasp, hand_at=hand_at
     )
-    return learned, [learned.model.generate(perceived[i]) for i in range(len(perceived))]
+    plans: list[tuple[RobotTrajectory, JointTrajectory | None]] = []
+    for i in range(len(perceived)):
+        motion = learned.model.generate(perceived[i])
+        joints = None
+        if robot is not None:
+            try:
+                # a bounded effort per execution: an unreachable plan costs its restarts
+                effort = IKOptions(restarts=3, first_pose_starts=8)
+                joints = joint_trajectory(robot, motion.timestamps, motion.tcp, effort)
+            except Unreachable:
+                pass
+        plans.append((motion, joints))
+    return learned, plans
 
 
 def _run(
@@ -330,16 +372,72 @@ def _run(
         adapted=method.adapted,
         hand_at=method.hand_at,
         grasp=grasp,
+        robot=task.robot,
     )
     trials = []
-    for i, (placement, traj) in enumerate(zip(task.where[:executions], plans, strict=True)):
+    for i, (placement, (traj, joints)) in enumerate(
+        zip(task.where[:executions], plans, strict=True)
+    ):
         scene_geometry = moved(task.geometry, placement)
-        scene = build_scene(scene_geometry, spec, traj.tcp[0], task.physics[i])
+        start = placement @ task.geometry.pose_at([0.0])
         observe = snapshot(scene_geometry) if snapshot is not None and i == 0 else None
-        run = execute(scene, traj, spec, observe=observe)
-        trials.append(_trial(run, scene, placement @ task.geometry.pose_at([0.0]), options))
+        if task.robot is None:
+            scene = build_scene(scene_geometry, spec, traj.tcp[0], task.physics[i])
+            run = execute(scene, traj, spec, observe=observe)
+        elif joints is None:
+            trials.append(_unreachable(task.robot.base_pose.inv() @ start))
+            done()
+            continue
+        else:
+            q0 = joints.joints[0]
+            scene = build_arm_scene(scene_geometry, task.robot, spec, q0, physics=task.physics[i])
+            run = execute_arm(scene, Plan.of(traj, joints), observe=observe)
+            start = task.robot.base_pose.inv() @ start  # in the arm's base frame
+        trials.append(_trial(run, scene, start, options))
         done()
     return learned, trials
+
+
+def _unreachable(start: SE3) -> Trial:
+    """An execution the arm's planner refused: the motion leaves the arm's reach."""
+    return Trial(
+        success=False,
+        grasped=False,
+        held=False,
+        collided=False,
+        travel_fraction=0.0,
+        error_mean_mm=0.0,
+        error_max_mm=0.0,
+        failure="unreachable",
+        placement=[round(float(v), 6) for v in start.as_array()[0]],
+    )
+
+
+def arm_stand(folder: Path, back: float, below: float, left: float) -> SE3:
+    """Where the arm stands for a task, from a demonstration's tracker files alone.
+
+    ``g`` is the hand's position where the object has first moved 2 cm from its start (the
+    grasp), ``u`` the horizontal direction from the hand's first position (its rest) to
+    ``g``, ``v`` that turned 90 degrees to the left: the base stands at ``g - back u + left
+    v``, ``below`` under ``g``, facing ``u``.
+
+    Returns
+    -------
+    SE3, length 1
+        ``T_world_base``.
+    """
+    hand = read_trajectory(folder / "hand.tum")
+    obj = read_trajectory(folder / "object.tum")
+    moved_far = np.linalg.norm(obj.positions - obj.positions[0], axis=1) > 0.02
+    t_grasp = obj.timestamps[int(np.argmax(moved_far))] if moved_far.any() else obj.timestamps[0]
+    g = hand.positions[int(np.clip(np.searchsorted(hand.timestamps, t_grasp), 0, len(hand) - 1))]
+    u = g[:2] - hand.positions[0, :2]
+    u = u / np.linalg.norm(u) if np.linalg.norm(u) > 1e-6 else np.array([1.0, 0.0])
+    v = np.array([-u[1], u[0]])
+    xy = g[:2] - back * u + left * v
+    yaw = float(np.arctan2(u[1], u[0]))
+    quat = Rotation.from_euler("z", yaw).as_quat()
+    return SE3.from_pos_quat([xy[0], xy[1], g[2] - below], quat)
 
 
 class Checkpoint:
@@ -534,7 +632,11 @@ def run_experiments(
                 drawn_physics(geometry, np.random.default_rng([opt.seed, 13, index, i]), spread)
                 for i in range(opt.executions)
             ]
-            task = tasks[name] = _Task(name, geometry, where, physics, folders, model, seen)
+            arm = None
+            if opt.robot == "panda":
+                stand = arm_stand(folders[0], *STANDS[name])
+                arm = load_arm("panda", gripper=spec, base_pose=stand)
+            task = tasks[name] = _Task(name, geometry, where, physics, folders, model, seen, arm)
             trials[name] = {}
             for way in _methods(name, opt):
                 method = way.name
@@ -630,7 +732,7 @@ def _results(
     }
     return {
         "tasks": list(opt.tasks),
-        "robot": ROBOT,
+        "robot": ROBOTS[opt.robot],
         "sim_to_real": opt.gaps.record(),
         **methods,
         "cross_grasp": cross,
