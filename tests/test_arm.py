@@ -235,6 +235,11 @@ def test_a_path_no_start_follows_is_refused_though_each_pose_is_in_reach(panda: 
     assert err.alone and "joint7" in err.at_limits and 0 < err.index < n
     k = err.index
     assert err.stamp == t[k]
+    # without the explanation the same pose is refused, not said to be in reach alone
+    with pytest.raises(Unreachable) as quiet:
+        solve_trajectory(panda, t, targets, IKOptions(explain=False))
+    assert quiet.value.index == k and not quiet.value.alone
+    assert "along the motion" not in str(quiet.value)
     one = solve_trajectory(panda, [0.0], targets[k]).joints
     assert np.all(one >= LO) and np.all(one <= HI)
     dp, da = dh_tcp_errors(panda, one, targets[k])

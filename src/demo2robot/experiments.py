@@ -340,8 +340,8 @@ def learn_and_plan(
         joints = None
         if robot is not None:
             try:
-                # a bounded effort per execution: an unreachable plan costs its restarts
-                effort = IKOptions(restarts=3, first_pose_starts=8)
+                # an unreachable motion costs its restarts; why is not asked
+                effort = IKOptions(explain=False)
                 joints = joint_trajectory(robot, motion.timestamps, motion.tcp, effort)
             except Unreachable:
                 pass

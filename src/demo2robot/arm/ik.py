@@ -148,6 +148,10 @@ class IKOptions:
     raise_unreachable : bool
         Raise :class:`Unreachable` for the first pose not reached; if False, return the best
         joints found and mark the pose in :attr:`IKResult.converged`.
+    explain : bool
+        Before raising, solve the pose by itself (up to ``first_pose_starts`` starts) to say
+        whether it is in reach alone (:attr:`Unreachable.alone`); a batch that only counts
+        unreachable motions can skip that cost.
     """
 
     position_tolerance: float = 0.002
@@ -167,6 +171,7 @@ class IKOptions:
     limit_gain: float = 0.95
     solver: str = "daqp"
     raise_unreachable: bool = True
+    explain: bool = True
 
     def __post_init__(self) -> None:
         for key in ("position_tolerance", "orientation_tolerance_deg", "max_step", "refine"):
@@ -554,9 +559,13 @@ def solve_trajectory(
         if opts.raise_unreachable:
             q = best.joints[k]
             near = np.minimum(q - lo, hi - q) < LIMIT_MARGIN
-            alone = k > 0 and any(
-                _track(solver, t[k : k + 1], targets[k], q, stop_at_failure=True).failed is None
-                for q in (rng.uniform(lo, hi) for _ in range(opts.first_pose_starts))
+            alone = (
+                opts.explain
+                and k > 0
+                and any(
+                    _track(solver, t[k : k + 1], targets[k], q, stop_at_failure=True).failed is None
+                    for q in (rng.uniform(lo, hi) for _ in range(opts.first_pose_starts))
+                )
             )
             raise Unreachable(
                 float(t[k]),
