@@ -88,6 +88,8 @@ def check_record(record, runs):
             assert not t["grasped"]
         if t["failure"] == "collision":
             assert t["collided"]
+        if t["collided"]:  # what hit what: the robot's geom first
+            assert t["collision"][0].startswith(("gripper_", "arm_"))
         assert len(t["placement"]) == 7
         assert np.linalg.norm(t["placement"][3:]) == pytest.approx(1.0, abs=1e-5)
 

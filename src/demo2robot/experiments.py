@@ -237,6 +237,8 @@ class Trial:
         The executed TCP's distance to the commanded path (Fig. 7).
     curve_mm : list of float
         Mean execution error over equal parts of the commanded path's length.
+    collision : list of 2 str or None
+        The first collision's geoms, the robot's first (what hit what).
     """
 
     success: bool
@@ -249,6 +251,7 @@ class Trial:
     curve_mm: list[float] = field(default_factory=list)
     failure: str | None = None
     placement: list[float] = field(default_factory=list)
+    collision: list[str] | None = None
 
 
 def _trial(run: Execution, scene: Scene, start: SE3, options: ExperimentOptions) -> Trial:
@@ -266,6 +269,7 @@ def _trial(run: Execution, scene: Scene, start: SE3, options: ExperimentOptions)
         curve_mm=[round(float(v), 4) for v in curve * 1e3],
         failure=failure,
         placement=[round(float(v), 6) for v in start.as_array()[0]],
+        collision=list(run.collisions[0]) if run.collisions else None,
     )
 
 
