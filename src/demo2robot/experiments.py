@@ -339,13 +339,12 @@ def learn_and_plan(
         folders, mesh, spec, corrected=corrected, adapted=adapted, grasp=grasp, hand_at=hand_at
     )
     plans: list[tuple[RobotTrajectory, JointTrajectory | None]] = []
+    effort = IKOptions(explain=False)  # an unreachable motion costs its restarts, not why
     for i in range(len(perceived)):
         motion = learned.model.generate(perceived[i])
         joints = None
         if robot is not None:
             try:
-                # an unreachable motion costs its restarts; why is not asked
-                effort = IKOptions(explain=False)
                 joints = joint_trajectory(robot, motion.timestamps, motion.tcp, effort)
             except Unreachable:
                 pass

@@ -45,6 +45,9 @@ from demo2robot.sim.meshes import (
     target_region,
 )
 from demo2robot.sim.robot import (
+    FINGER_GEOMS,
+    GRIPPER_PREFIX,
+    SQUEEZE,
     ArmHandles,
     ArmOptions,
     JointSchedule,
@@ -73,10 +76,6 @@ DONE_FRACTION = 0.8
 
 #: physics time step, seconds
 TIMESTEP = 0.002
-#: geoms whose names start so are the gripper's
-GRIPPER = "gripper_"
-#: the closed gripper's command lies this far (m) past fully closed
-SQUEEZE = 0.03
 #: time constant (s) of the weld that pulls the gripper to the commanded pose (MuJoCo's
 #: solref): the compliance of an impedance-controlled arm such as the PR2's, a few hertz of
 #: bandwidth, so that a motion that fights a mechanism pushes the gripper off its path instead
@@ -411,9 +410,6 @@ class Execution:
     grasp_due: float = 0.0
 
 
-FINGER_GEOMS = ("gripper_finger_left", "gripper_finger_right")
-
-
 class _Watch:
     """The contacts of an execution, step by step: the grasp, the hold and the collisions.
 
@@ -513,7 +509,7 @@ def execute(
     closing = closed[np.searchsorted(times, held, side="right") - 1]
     track = mj.MocapTrack(model, "target", targets)
     names = mj.geom_names(model)
-    ours = np.array([n.startswith(GRIPPER) for n in names])
+    ours = np.array([n.startswith(GRIPPER_PREFIX) for n in names])
     fingers = np.array([n in FINGER_GEOMS for n in names])
     watch = _Watch(scene, names, ours, np.zeros(len(names), dtype=bool), fingers, closing, dwell)
     close = gripper.max_opening / 2 + SQUEEZE

@@ -87,7 +87,8 @@ PANDA_LINK_MASSES = (0.630, 4.971, 0.647, 3.229, 3.588, 1.226, 1.667, 0.736)
 #: joint torque limits, N m (Franka's "control parameters")
 PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 #: the closed gripper's command lies this far (m) past fully closed, so that the fingers
-#: squeeze what they hold with their full force (as in :mod:`demo2robot.sim.physics`)
+#: squeeze what they hold with their full force (the free gripper of
+#: :mod:`demo2robot.sim.physics` too)
 SQUEEZE = 0.03
 
 
