@@ -246,6 +246,35 @@ def test_a_path_no_start_follows_is_refused_though_each_pose_is_in_reach(panda: 
     assert dp[0] < 2e-3 and da[0] < 1.0
 
 
+def self_contacts(robot: Robot, joints: np.ndarray) -> list[int]:
+    """The number of contacts MuJoCo finds in the arm's own model (its exclusions applied)
+    at each joint vector: any is the arm touching itself."""
+    data = mujoco.MjData(robot.model)
+    counts = []
+    for q in joints:
+        data.qpos[:] = robot.qpos(q)
+        mujoco.mj_forward(robot.model, data)
+        counts.append(int(data.ncon))
+    return counts
+
+
+def test_the_ik_does_not_fold_the_arm_onto_itself() -> None:
+    robot = load_robot("panda", gripper=load_gripper("pr2"))
+    # the TCP pointing down, pulled in from 0.5 m to 0.15 m in front of the base, 5 cm
+    # below its foot: straight tracking runs the gripper into the arm's base
+    n = 30
+    t = np.linspace(0.0, 3.0, n)
+    p = np.stack([np.linspace(0.5, 0.15, n), np.zeros(n), np.linspace(0.4, -0.05, n)], axis=1)
+    down = np.repeat(Rotation.from_euler("x", np.pi).as_matrix()[None], n, axis=0)
+    path = SE3(down, p)
+    free = solve_trajectory(robot, t, path, IKOptions(self_clearance=None))
+    assert max(self_contacts(robot, free.joints)) > 0
+    kept = solve_trajectory(robot, t, path)  # the default keeps 1 cm of self-clearance
+    assert max(self_contacts(robot, kept.joints)) == 0
+    dp, da = dh_tcp_errors(robot, kept.joints, path)
+    assert dp.max() < 2e-3 and da.max() < 1.0
+
+
 def test_too_fast_trajectory_reported_and_retimed(panda: Robot) -> None:
     t, targets = arc(0.25, 31)
     result = solve_trajectory(panda, t, targets)
@@ -498,3 +527,18 @@ def test_missing_mesh_names_the_file(tmp_path: Path) -> None:
     assert info.value.source == str(path)
     with pytest.raises(InputError, match="no such robot file"):
         load_robot(tmp_path / "missing.urdf", flange="tool0")
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"position_tolerance": 0.0},
+        {"max_step": float("nan")},
+        {"max_iterations": 0},
+        {"restarts": -1},
+        {"self_clearance": -0.01},
+    ],
+)
+def test_bad_ik_options_are_refused(bad: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        IKOptions(**bad)

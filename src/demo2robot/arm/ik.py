@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass
 
 import mink
+import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -152,6 +153,10 @@ class IKOptions:
         Before raising, solve the pose by itself (up to ``first_pose_starts`` starts) to say
         whether it is in reach alone (:attr:`Unreachable.alone`); a batch that only counts
         unreachable motions can skip that cost.
+    self_clearance : float or None
+        Keep the arm's own collision geoms (its links and the gripper, :func:`self_pairs`)
+        at least this far apart, m (mink's ``CollisionAvoidanceLimit``), so that a path is
+        not followed by folding a link onto the base; None leaves self-collision unchecked.
     """
 
     position_tolerance: float = 0.002
@@ -172,6 +177,7 @@ class IKOptions:
     solver: str = "daqp"
     raise_unreachable: bool = True
     explain: bool = True
+    self_clearance: float | None = 0.01
 
     def __post_init__(self) -> None:
         for key in ("position_tolerance", "orientation_tolerance_deg", "max_step", "refine"):
@@ -182,6 +188,10 @@ class IKOptions:
             raise ValueError("max_iterations and first_pose_starts must be >= 1")
         if self.extra_iterations < 0 or self.restarts < 0:
             raise ValueError("extra_iterations and restarts must be >= 0")
+        if self.self_clearance is not None and not (
+            math.isfinite(self.self_clearance) and self.self_clearance >= 0
+        ):
+            raise ValueError(f"self_clearance must be >= 0 or None, got {self.self_clearance}")
 
 
 @dataclass(frozen=True)
@@ -309,6 +319,45 @@ def retime(
     return stamps, factor
 
 
+def self_pairs(robot: Robot, clearance: float = 0.0) -> list[tuple[int, int]]:
+    """The pairs of a robot's geoms that may collide with each other: on bodies that are not
+    welded together, not parent and child, not excluded by the model's ``<contact>`` (the
+    panda excludes links one and two apart), whose contype and conaffinity meet, and that are
+    farther apart than ``clearance`` at the rest posture (closer ones touch by the model's
+    design, as a URDF's overlapping link capsules do). Sorted geom ids."""
+    model = robot.model
+    excluded = {(sig >> 16, sig & 0xFFFF) for sig in model.exclude_signature.tolist()}
+    weld = model.body_weldid
+    collides = [g for g in range(model.ngeom) if model.geom_contype[g] or model.geom_conaffinity[g]]
+    pairs = []
+    for i, a in enumerate(collides):
+        for b in collides[i + 1 :]:
+            ba, bb = int(model.geom_bodyid[a]), int(model.geom_bodyid[b])
+            if (
+                weld[ba] == weld[bb]
+                or model.body_parentid[ba] == bb
+                or model.body_parentid[bb] == ba
+            ):
+                continue
+            if (ba, bb) in excluded or (bb, ba) in excluded:
+                continue
+            meet = (model.geom_contype[a] & model.geom_conaffinity[b]) or (
+                model.geom_contype[b] & model.geom_conaffinity[a]
+            )
+            if meet:
+                pairs.append((a, b))
+    data = mujoco.MjData(model)
+    data.qpos[:] = robot.qpos(robot.rest)
+    mujoco.mj_kinematics(model, data)
+    unused = np.zeros(6)
+    reach = clearance + 0.01
+    return [
+        (a, b)
+        for a, b in pairs
+        if mujoco.mj_geomDistance(model, data, a, b, reach, unused) > clearance
+    ]
+
+
 class _Solver:
     """mink's tasks and limits on one model, reused for every pose."""
 
@@ -333,9 +382,23 @@ class _Solver:
         velocities = dict(zip(robot.joint_names, robot.velocity_limits.tolist(), strict=True))
         # tracking: a step between two stamps keeps the velocity limits (applied with the
         # step's own dt); free: iterations of unit dt, each joint moving at most max_step
-        self.tracking = [self.config_limit, mink.VelocityLimit(model, velocities)]
+        self.tracking: list[mink.Limit] = [
+            self.config_limit,
+            mink.VelocityLimit(model, velocities),
+        ]
         steps = dict.fromkeys(robot.joint_names, options.max_step)
-        self.free = [self.config_limit, mink.VelocityLimit(model, steps)]
+        self.free: list[mink.Limit] = [self.config_limit, mink.VelocityLimit(model, steps)]
+        clearance = options.self_clearance
+        pairs = self_pairs(robot, clearance) if clearance is not None else []
+        if clearance is not None and pairs:
+            avoid = mink.CollisionAvoidanceLimit(
+                model,
+                [([a], [b]) for a, b in pairs],
+                minimum_distance_from_collisions=clearance,
+                collision_detection_distance=clearance + 0.05,
+            )
+            self.tracking.append(avoid)
+            self.free.append(avoid)
         self.pos_goal = options.position_tolerance * options.refine
         self.ang_goal = math.radians(options.orientation_tolerance_deg) * options.refine
 
