@@ -39,7 +39,8 @@ def test_quick_experiment_writes_the_report(tmp_path):
     for method, name in (("corrected", "adapted"), ("interpolated", "interpolated")):
         error = results["execution_error_mm"]["slide"][method]
         runs = results["trials"]["slide"][name]
-        assert error["executions"] == sum(t["grasped"] and t["held"] for t in runs)
+        kept = [t for t in runs if t["grasped"] and t["held"] and not t["collided"]]
+        assert error["executions"] == len(kept)
         if error["executions"]:
             assert 0 <= error["mean"] <= error["max"]
             assert len(error["curve"]) == ExperimentOptions().curve_points
@@ -48,9 +49,14 @@ def test_quick_experiment_writes_the_report(tmp_path):
     for name in ("fig2_slide.png", "fig4_cereal.png", "fig6_cereal.png", "fig7.png"):
         assert (out / name).stat().st_size > 1000
         assert f"]({name})" in readme
-    # the snapshots are there where this machine renders, else the report says why
+    # the snapshots are there where this machine renders (of the approach's first execution
+    # in the arm's reach), else the report says why
     if rendering_available()[0]:
-        assert (out / "fig5_slide.png").stat().st_size > 1000
+        for task in results["tasks"]:
+            if any(t["failure"] != "unreachable" for t in results["trials"][task]["adapted"]):
+                assert (out / f"fig5_{task}.png").stat().st_size > 1000
+            else:
+                assert f"No snapshots of {task}" in readme
     else:
         assert not (out / "fig5_slide.png").exists() and "were skipped" in readme
     # the progress folder is gone once the report is complete
@@ -58,7 +64,7 @@ def test_quick_experiment_writes_the_report(tmp_path):
 
 
 def test_on_the_arm_every_execution_is_placed_in_its_base_frame_and_counted():
-    options = ExperimentOptions(tasks=("bowl",), demonstrations=2, executions=2, robot="panda")
+    options = ExperimentOptions(tasks=("bowl",), demonstrations=2, executions=2)
     results = run_experiments(options)
     assert results["robot"] == "panda"
     for method in ("adapted", "unadapted"):

@@ -1,19 +1,27 @@
-"""MuJoCo scenes of the five tasks: they load and step, a scripted grasp does each task, a
-scripted bump is detected as a collision."""
+"""MuJoCo scenes of the five tasks with the arm: they load and hold still, scripted motions
+planned by the arm's IK and executed through its joint actuators do each task, a push with one
+finger or a carried object not let go of is no success, a bump is a collision, and an
+execution's outcome is its first failure in time."""
 
-import mujoco
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
+from test_arm import dh_flange
 
+from demo2robot.arm import joint_trajectory, load_robot
 from demo2robot.grasp import load_gripper
 from demo2robot.retarget import RobotTrajectory
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.sim import TASKS, moved, simulate
 from demo2robot.sim import mujoco_adapter as mj
 from demo2robot.sim.physics import (
+    Execution,
+    Plan,
+    Scene,
     build_scene,
     error_profile,
     execute,
+    outcome,
     path_distance,
     placed,
     succeeded,
@@ -55,54 +63,90 @@ def scripted(g, grasp, approach=0.15):
     return RobotTrajectory(np.arange(len(tcp)) / RATE, tcp, labels, closed)
 
 
-@pytest.mark.parametrize("task", TASKS)
-def test_scene_loads_and_steps_with_the_gripper_at_rest(task):
-    g, grasp = robot_grasp(task)
-    start = g.pose_at([0.0]) @ grasp @ SE3.from_pos_quat([0, 0, -0.2], [0, 0, 0, 1])
-    scene = build_scene(g, GRIPPER, start)
-    model = mujoco.MjModel.from_xml_string(scene.xml)
-    data = mujoco.MjData(model)
-    mj.set_free_joint(model, data, "gripper_free", start)
-    mj.set_mocap(model, data, "target", start)
-    mujoco.mj_forward(model, data)
-    object_start = mj.body_pose(model, data, scene.body)
-    for _ in range(500):
-        mujoco.mj_step(model, data)
-    # the welded gripper stays where it is held, the object where it stands
-    drift = mj.body_pose(model, data, "gripper").translation[0] - start.translation[0]
-    assert np.linalg.norm(drift) < 0.005
-    moved_by = mj.body_pose(model, data, scene.body).translation[0] - object_start.translation[0]
-    assert np.linalg.norm(moved_by) < 1e-3
-    assert scene.xml.count('angle="radian"') == 1
-    # the tracked object frame is where the demonstrator put it
-    frame = mj.body_pose(model, data, scene.body) @ scene.body_to_object
-    np.testing.assert_allclose(frame.translation, g.pose_at([0.0]).translation, atol=1e-3)
+#: where the arm stands for each scripted task, relative to the grasp: (how far behind it
+#: along the approach, how far below it, how far to its left), m; door, slide and cereal found
+#: by hand, bowl and drawer by demo2robot.arm.stand.choose_stand over a grid, each in reach of
+#: the whole scripted motion
+STANDS = {
+    "door": (0.65, 0.45, 0.0),
+    "slide": (0.5, 0.2, 0.0),
+    "cereal": (0.5, 0.5, 0.0),
+    "bowl": (0.5, 0.45, 0.2),
+    "drawer": (0.65, 0.2, 0.2),
+}
+
+
+def stand(g, grasp, behind, below, left):
+    """The arm's base facing the grasp's approach direction in the floor plane (its x axis
+    where it approaches from above)."""
+    T = g.pose_at([0.0]) @ grasp
+    R = T.rotation[0]
+    a = R[:, 2] if np.linalg.norm(R[:2, 2]) > 0.3 else R[:, 0]
+    forward = a[:2] / np.linalg.norm(a[:2])
+    side = np.array([-forward[1], forward[0]])
+    xy = T.translation[0, :2] - behind * forward + left * side
+    yaw = np.arctan2(forward[1], forward[0])
+    quat = Rotation.from_euler("z", yaw).as_quat()
+    return SE3.from_pos_quat([xy[0], xy[1], T.translation[0, 2] - below], quat)
+
+
+def planned(task, grasp_offset=None, g=None, traj=None):
+    """The arm at the task's stand (for the scripted grasp, in the scene ``g``, default the
+    task's) and the joints of the scripted motion, with the grasp moved by ``grasp_offset``,
+    or along ``traj``."""
+    g0, grasp = robot_grasp(task)
+    g = g0 if g is None else g
+    base = stand(g, grasp, *STANDS[task])
+    if grasp_offset is not None:
+        grasp = grasp @ grasp_offset
+    traj = scripted(g, grasp) if traj is None else traj
+    robot = load_robot("panda", gripper=GRIPPER, base_pose=base)
+    plan = Plan.of(traj, joint_trajectory(robot, traj.timestamps, traj.tcp))
+    return g, robot, plan
+
+
+def run_planned(g, robot, plan):
+    scene = build_scene(g, robot, GRIPPER, plan.joints[0])
+    return scene, execute(scene, plan)
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_scripted_grasp_does_the_task(task):
-    g, grasp = robot_grasp(task)
-    traj = scripted(g, grasp)
-    scene = build_scene(g, GRIPPER, traj.tcp[0])
-    result = execute(scene, traj, GRIPPER)
-    assert result.grasped and not result.collisions, result.collisions[:3]
+def test_the_arm_holds_still_at_its_start_and_the_object_stays_where_it_stands(task):
+    g, robot, plan = planned(task)
+    q0 = plan.joints[:1].repeat(2, axis=0)
+    hold = Plan(np.array([0.0, 1.0]), q0, np.zeros(2, bool), plan.tcp[[0, 0]])
+    scene = build_scene(g, robot, GRIPPER, q0[0])
+    run = execute(scene, hold)
+    # the arm holds its joints against gravity (the TCP within a millimetre of its start)
+    assert np.linalg.norm(run.tcp - plan.tcp.translation[0], axis=1).max() < 1e-3
+    # the tracked object frame is where the demonstrator put it, and stays there
+    np.testing.assert_allclose(run.object_pose.translation, g.pose_at([0.0]).translation, atol=1e-3)
+    assert run.object_speed < 1e-3 and not run.collisions and not run.grasped
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_the_arm_does_the_scripted_task(task):
+    g, robot, plan = planned(task)
+    scene, run = run_planned(g, robot, plan)
+    assert run.grasped and run.held and not run.collisions, run.collisions[:3]
     if scene.joint is None:
-        assert placed(result, scene)
-    else:
-        assert result.travel >= 0.8 * scene.demonstrated_travel
-    assert succeeded(result, scene)
-    # the compliant arm follows the commanded path within a centimetre
-    assert path_distance(result.tcp, result.commanded.translation).max() < 0.01
+        assert placed(run, scene)
+    else:  # the mechanism moved as far as demonstrated, nearly
+        assert run.travel >= 0.8 * scene.demonstrated_travel
+    assert outcome(run, scene) is None and succeeded(run, scene)
+    # the compliant arm stays within a centimetre of the commanded path, which is where
+    # Franka's DH table puts the TCP for the planned joints (not the IK's own figures)
+    T = np.array([dh_flange(q) for q in plan.joints]) @ robot.tcp_in_flange.as_matrix()[0]
+    world = robot.base_pose.as_matrix()[0] @ T
+    np.testing.assert_allclose(world[:, :3, 3], plan.tcp.translation, atol=2e-3)
+    assert path_distance(run.tcp, plan.tcp.translation).max() < 0.01
 
 
 def test_pushing_the_sliding_door_open_with_one_finger_is_no_success():
-    g, grasp = robot_grasp("slide")
     # 5 cm along the closing axis: the bar is beside a finger, not between the fingers
-    traj = scripted(g, grasp @ SE3.from_pos_quat([0.0, 0.05, 0.0], [0, 0, 0, 1]))
-    scene = build_scene(g, GRIPPER, traj.tcp[0])
-    result = execute(scene, traj, GRIPPER)
-    assert result.travel >= 0.8 * scene.demonstrated_travel  # the finger pushed it open
-    assert not (result.grasped and result.held) and not succeeded(result, scene)
+    scene, run = run_planned(*planned("slide", SE3.from_pos_quat([0, 0.05, 0], [0, 0, 0, 1])))
+    assert run.travel >= 0.8 * scene.demonstrated_travel  # the finger pushed it open
+    assert not (run.grasped and run.held) and not succeeded(run, scene)
 
 
 def test_a_carried_object_that_is_not_let_go_of_is_not_placed():
@@ -110,40 +154,63 @@ def test_a_carried_object_that_is_not_let_go_of_is_not_placed():
     traj = scripted(g, grasp)
     # never open: the box is carried back off the shelf with the retreat
     held = RobotTrajectory(traj.timestamps, traj.tcp, traj.labels, np.ones(len(traj), bool))
-    scene = build_scene(g, GRIPPER, held.tcp[0])
-    result = execute(scene, held, GRIPPER)
-    assert result.grasped and not placed(result, scene) and not succeeded(result, scene)
+    scene, run = run_planned(*planned("cereal", traj=held))
+    assert run.grasped and not placed(run, scene) and not succeeded(run, scene)
 
 
-def test_bumping_the_door_is_a_collision():
-    g, grasp = robot_grasp("door")
+def test_the_arm_bumping_the_door_is_a_collision_before_the_grasp():
     # 10 cm to the side of the bar and 6 cm deeper: the fingers run into the panel
-    traj = scripted(g, grasp @ SE3.from_pos_quat([0.0, 0.1, 0.06], [0, 0, 0, 1]))
-    result = execute(build_scene(g, GRIPPER, traj.tcp[0]), traj, GRIPPER)
-    assert {name for pair in result.collisions for name in pair} >= {"door_panel"}
-    assert result.travel < 0.5 * g.opening_angle
+    scene, run = run_planned(*planned("door", SE3.from_pos_quat([0.0, 0.1, 0.06], [0, 0, 0, 1])))
+    assert "door_panel" in {other for _, other in run.collisions}
+    assert run.collision_time is not None and run.collision_time <= run.grasp_due
+    assert outcome(run, scene) == "collision"
 
 
 def test_reaching_through_the_table_is_a_collision():
-    g, grasp = robot_grasp("bowl")
-    # 7 cm lower: the outer finger runs into the table beside the bowl
-    traj = scripted(g, grasp @ SE3.from_pos_quat([0.0, 0.0, 0.07], [0, 0, 0, 1]))
-    result = execute(build_scene(g, GRIPPER, traj.tcp[0]), traj, GRIPPER)
-    assert "table" in {name for pair in result.collisions for name in pair}
-    assert not succeeded(result, build_scene(g, GRIPPER, traj.tcp[0]))
+    # 6 cm across and 8 cm lower: the fingers come down on the table beside the bowl
+    scene, run = run_planned(*planned("bowl", SE3.from_pos_quat([0, 0.06, 0.08], [0, 0, 0, 1])))
+    assert run.collisions[0][1] == "table" and not run.grasped
+    assert run.collision_time is not None and run.collision_time <= run.grasp_due
+    assert outcome(run, scene) == "collision" and not succeeded(run, scene)
 
 
 def test_a_moved_carry_scene_moves_its_target_with_it():
-    g, grasp = robot_grasp("cereal")
+    g, _ = robot_grasp("cereal")
     turn = SE3.from_pos_quat([0.05, -0.03, 0.0], [0.0, 0.0, np.sin(0.1), np.cos(0.1)])
     there = moved(g, turn)
-    traj = scripted(there, grasp)
-    scene = build_scene(there, GRIPPER, traj.tcp[0])
+    scene, run = run_planned(*planned("cereal", g=there))
     assert scene.target is not None
     np.testing.assert_allclose(
         scene.target.centre, (turn @ g.pose_at([1.0])).translation[0], atol=1e-12
     )
-    assert succeeded(execute(scene, traj, GRIPPER), scene)
+    assert placed(run, scene) and succeeded(run, scene)
+
+
+def _execution(**kw):
+    base = dict(
+        times=np.linspace(0.002, 10.0, 5000),
+        tcp=np.zeros((5000, 3)),
+        commanded=SE3.identity(2),
+        travel=1.0,
+        object_pose=SE3.identity(),
+        object_speed=0.0,
+        grasped=True,
+        held=True,
+        grasp_due=2.0,
+    )
+    base.update(kw)
+    return Execution(**base)
+
+
+def test_the_outcome_is_the_first_failure_in_time():
+    scene = Scene("", "object", SE3.identity(), ("handle",), "hinge", 1.0)
+    assert outcome(_execution(), scene) is None
+    assert outcome(_execution(travel=0.5), scene) == "not_done"
+    assert outcome(_execution(held=False), scene) == "not_done"
+    assert outcome(_execution(grasped=False, collision_time=3.0), scene) == "no_grasp"
+    assert outcome(_execution(grasped=False, collision_time=1.0), scene) == "collision"
+    late = _execution(collision_time=9.0, travel=0.5)  # a collision comes before the end
+    assert outcome(late, scene) == "collision"
 
 
 def test_quaternion_conventions_round_trip():

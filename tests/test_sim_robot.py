@@ -335,5 +335,5 @@ def test_closes_on_a_box_and_lifts_it(floor_robot: Robot, gripper: GripperSpec) 
     names = mj.geom_names(model)
     touching = {names[b if a == box else a] for a, b in mj.contact_geoms(data) if box in (a, b)}
     assert touching == {"gripper_finger_left", "gripper_finger_right"}
-    lifted = mj.body_position(data, "box")[2] - centre[2]
+    lifted = data.body("box").xpos[2] - centre[2]
     assert 0.04 < lifted < 0.06

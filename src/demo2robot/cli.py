@@ -700,16 +700,9 @@ def experiment_cmd(
     tcp_baseline: Annotated[
         bool, typer.Option(help="Also the baseline with the TCP, not the flange, at the hand.")
     ] = False,
-    robot: Annotated[
-        str,
-        typer.Option(
-            help="gripper (free-floating, welded to its commanded pose) or panda (the 7-DoF "
-            "arm, at a stand per task; a motion out of its reach fails as unreachable)."
-        ),
-    ] = "gripper",
 ) -> None:
-    """Re-run the paper's experiments in MuJoCo physics: success with and without the
-    approach, Table I, Fig. 7.
+    """Re-run the paper's experiments in MuJoCo physics on the 7-DoF panda: success with and
+    without the approach, Table I, Fig. 7.
 
     Writes REPORT/results.json, REPORT/README.md and the figures (PNG), all or nothing; an
     existing REPORT folder is replaced. Finished parts are kept in a folder beside REPORT
@@ -747,7 +740,6 @@ def experiment_cmd(
             tasks=chosen or base.tasks,
             gaps=base.gaps if gaps else SimToReal.none(),
             tcp_baseline=tcp_baseline,
-            robot=robot,
         )
     except ValueError as exc:
         raise InputError(str(exc)) from None

@@ -2,8 +2,10 @@
 
 For each task, demonstrations of one object are simulated (the demonstrator of
 :mod:`demo2robot.sim`, the hand occluded for a while in the middle of every manipulation, as
-the paper's Fig. 2 shows it), learnt in several ways, and each model is executed with the scene
-standing at varied poses, the robot seeing the object's start pose through its tracker's noise:
+the paper's Fig. 2 shows it), learnt in several ways, and each model is executed by the
+built-in 7-DoF panda carrying the PR2's gripper (standing where :data:`STANDS` puts it, its
+joints planned by its IK and driven by compliant position actuators), with the scene at varied
+poses, the robot seeing the object's start pose through its tracker's noise:
 
 * ``adapted``: the approach (trajectory correction and grasp adaption) against ``unadapted``,
   the paper's baseline: learnt from the interpolated hand trajectory without grasp adaption,
@@ -60,34 +62,33 @@ from demo2robot.sim.physics import (
     Execution,
     Plan,
     Scene,
-    build_arm_scene,
     build_scene,
     error_profile,
     execute,
-    execute_arm,
     outcome,
     path_distance,
 )
 from demo2robot.sim.sim_to_real import SimToReal
-from demo2robot.sim.tasks import PhysicsParameters, drawn_physics
+from demo2robot.sim.tasks import PhysicsParameters, drawn_physics, true_physics
 
 if TYPE_CHECKING:
     import mujoco
 
-#: the robots of the experiments (``results.json``'s ``robot``): the PR2's gripper
-#: free-floating, welded to its commanded pose with an arm's compliance (the default for now),
-#: or the built-in 7-DoF panda carrying it
-ROBOTS = {"gripper": "pr2 gripper (free-floating)", "panda": "panda"}
+#: the experiments' arm (``results.json``'s ``robot``), carrying the PR2's gripper
+ROBOT = "panda"
 #: where the panda stands for each task, from the first demonstration's tracker files
 #: (:func:`arm_stand`): how far behind the hand's grasp point along its approach from rest,
-#: how far below it and how far to its left, m; measured to leave 11 (drawer) to 19 (bowl)
-#: of 20 placements fully in reach, cereal 7 (the shoulder-height hole of the panda's joint 6)
+#: how far below it and how far to its left, m. Chosen by ``benchmarks/choose_stands.py``
+#: (:func:`demo2robot.arm.stand.choose_stand` over a grid) on the motions of every method alike
+#: at the demonstrated pose and at four placements drawn with another seed than the
+#: experiments'; the fraction of those motions' poses in reach: bowl, drawer, slide 1.0, door
+#: 0.97, cereal 0.72 (the best of the grid)
 STANDS = {
-    "cereal": (0.3, 0.0, 0.0),
-    "bowl": (0.3, 0.4, -0.2),
-    "door": (0.3, 0.0, 0.0),
-    "drawer": (0.6, 0.2, -0.2),
-    "slide": (0.6, 0.2, -0.2),
+    "cereal": (0.65, 0.1, 0.3),
+    "bowl": (0.65, 0.3, 0.0),
+    "door": (0.2, 0.1, -0.3),
+    "drawer": (0.5, -0.1, -0.15),
+    "slide": (0.2, 0.3, -0.3),
 }
 
 #: the tasks whose motion a mechanism constrains: Fig. 7's
@@ -160,9 +161,6 @@ class ExperimentOptions:
     gaps : SimToReal
         The sim-to-real gaps between the world and what the robot is given (on by default;
         ``SimToReal.none()`` for none).
-    robot : str
-        ``"gripper"`` (the free-floating gripper) or ``"panda"`` (the arm, at
-        :data:`STANDS`).
     tcp_baseline : bool
         Also run the baseline with the TCP at the hand (``unadapted_tcp``).
     """
@@ -179,7 +177,6 @@ class ExperimentOptions:
     seed: int = 0
     gaps: SimToReal = field(default_factory=SimToReal)
     tcp_baseline: bool = False
-    robot: str = "gripper"
 
     def __post_init__(self) -> None:
         unknown = [t for t in self.tasks if t not in TASKS]
@@ -189,8 +186,6 @@ class ExperimentOptions:
             )
         if self.demonstrations < 1 or self.executions < 1 or self.look_frames < 1:
             raise ValueError("need at least one demonstration, execution and tracker frame")
-        if self.robot not in ROBOTS:
-            raise ValueError(f"robot must be one of {', '.join(ROBOTS)}, got {self.robot!r}")
 
     def key(self, gripper: GripperSpec) -> str:
         """A digest of everything that decides the results: these options (but
@@ -229,7 +224,7 @@ class Trial:
         The first failure in time (:func:`demo2robot.sim.physics.outcome`): ``no_grasp``,
         ``collision``, ``not_done`` (or ``unreachable``, the planner's).
     placement : list of 7 float
-        The object's start pose in the world (x y z qx qy qz qw).
+        The object's start pose in the arm's base frame (x y z qx qy qz qw).
     grasped, held, collided : bool
     travel_fraction : float
         The articulation's travel over the demonstrated one (0 for a carried object).
@@ -291,7 +286,7 @@ class _Task:
     folders: list[Path]
     model: ObjectModel
     perceived: SE3
-    robot: Robot | None = None
+    robot: Robot
 
 
 def learn_and_plan(
@@ -304,7 +299,7 @@ def learn_and_plan(
     adapted: bool = True,
     hand_at: str = "flange",
     grasp: SE3 | None = None,
-    robot: Robot | None = None,
+    robot: Robot,
 ) -> tuple[LearnedTask, list[tuple[RobotTrajectory, JointTrajectory | None]]]:
     """The robot's side of the experiments: learn a task and plan its executions.
 
@@ -312,7 +307,7 @@ def learn_and_plan(
     demonstration folders (the tracker's files), the object's mesh as it is given
     (:func:`demo2robot.sim.knowledge.given_mesh`), the object's start pose before each
     execution as it perceives it (:func:`demo2robot.sim.knowledge.perceived_poses`) and its
-    own gripper, and its arm (``robot``, at its base pose) if it has one. ``corrected``,
+    own gripper on its arm (``robot``, at its base pose). ``corrected``,
     ``adapted``, ``hand_at`` and ``grasp`` choose the method (:func:`demo2robot.pipeline.learn`).
 
     Parameters
@@ -325,7 +320,7 @@ def learn_and_plan(
         ``T_world_object`` as perceived before each execution, one per plan.
     spec : GripperSpec
 
-    robot : Robot, optional
+    robot : Robot
         The arm: each motion is planned for it (:func:`demo2robot.arm.joint_trajectory`).
 
     Returns
@@ -333,7 +328,7 @@ def learn_and_plan(
     learned : LearnedTask
     plans : list of (RobotTrajectory, JointTrajectory or None)
         The motion generated for each perceived pose, in order, and its joints on the arm
-        (None without an arm, or where the motion leaves the arm's reach).
+        (None where the motion leaves the arm's reach).
     """
     learned = learn(
         folders, mesh, spec, corrected=corrected, adapted=adapted, grasp=grasp, hand_at=hand_at
@@ -343,11 +338,10 @@ def learn_and_plan(
     for i in range(len(perceived)):
         motion = learned.model.generate(perceived[i])
         joints = None
-        if robot is not None:
-            try:
-                joints = joint_trajectory(robot, motion.timestamps, motion.tcp, effort)
-            except Unreachable:
-                pass
+        try:
+            joints = joint_trajectory(robot, motion.timestamps, motion.tcp, effort)
+        except Unreachable:
+            pass
         plans.append((motion, joints))
     return learned, plans
 
@@ -378,25 +372,23 @@ def _run(
         robot=task.robot,
     )
     trials = []
+    shot = False
     for i, (placement, (traj, joints)) in enumerate(
         zip(task.where[:executions], plans, strict=True)
     ):
         scene_geometry = moved(task.geometry, placement)
-        start = placement @ task.geometry.pose_at([0.0])
-        observe = snapshot(scene_geometry) if snapshot is not None and i == 0 else None
-        if task.robot is None:
-            scene = build_scene(scene_geometry, spec, traj.tcp[0], task.physics[i])
-            run = execute(scene, traj, spec, observe=observe)
-        elif joints is None:
-            trials.append(_unreachable(task.robot.base_pose.inv() @ start))
-            done()
-            continue
+        # the object's start in the arm's base frame
+        start = task.robot.base_pose.inv() @ placement @ task.geometry.pose_at([0.0])
+        if joints is None:
+            trials.append(_unreachable(start))
         else:
+            # the pictures are of the first execution the arm can plan
+            observe = snapshot(scene_geometry) if snapshot is not None and not shot else None
+            shot = True
             q0 = joints.joints[0]
-            scene = build_arm_scene(scene_geometry, task.robot, spec, q0, physics=task.physics[i])
-            run = execute_arm(scene, Plan.of(traj, joints), observe=observe)
-            start = task.robot.base_pose.inv() @ start  # in the arm's base frame
-        trials.append(_trial(run, scene, start, options))
+            scene = build_scene(scene_geometry, task.robot, spec, q0, physics=task.physics[i])
+            run = execute(scene, Plan.of(traj, joints), observe=observe)
+            trials.append(_trial(run, scene, start, options))
         done()
     return learned, trials
 
@@ -482,14 +474,16 @@ class Checkpoint:
         return None if self.folder is None else self.folder / name
 
 
-def _methods(task: str, options: ExperimentOptions) -> list[Method]:
+def methods_of(task: str, options: ExperimentOptions) -> list[Method]:
+    """The methods compared on a task: :data:`METHODS` (``interpolated`` on the constrained
+    tasks only), and :data:`UNADAPTED_TCP` if asked for."""
     methods = [m for m in METHODS if m.name != "interpolated" or task in CONSTRAINED_TASKS]
     return methods + ([UNADAPTED_TCP] if options.tcp_baseline else [])
 
 
 def total_executions(options: ExperimentOptions) -> int:
     """How many executions :func:`run_experiments` makes in all (for a progress bar)."""
-    per_method = sum(len(_methods(t, options)) for t in options.tasks) * options.executions
+    per_method = sum(len(methods_of(t, options)) for t in options.tasks) * options.executions
     return per_method + len(options.tasks) * (len(options.tasks) + 1)
 
 
@@ -618,6 +612,7 @@ def run_experiments(
     offsets: dict[str, SE3] = {}
     hands: dict[str, SE3] = {}
     tasks: dict[str, _Task] = {}
+    as_demonstrated: dict[str, _Task] = {}
     spread = opt.gaps.physics_spread_pct
     with tempfile.TemporaryDirectory() as tmp:
         for name in opt.tasks:
@@ -635,13 +630,18 @@ def run_experiments(
                 drawn_physics(geometry, np.random.default_rng([opt.seed, 13, index, i]), spread)
                 for i in range(opt.executions)
             ]
-            arm = None
-            if opt.robot == "panda":
-                stand = arm_stand(folders[0], *STANDS[name])
-                arm = load_arm("panda", gripper=spec, base_pose=stand)
+            stand = arm_stand(folders[0], *STANDS[name])
+            arm = load_arm(ROBOT, gripper=spec, base_pose=stand)
             task = tasks[name] = _Task(name, geometry, where, physics, folders, model, seen, arm)
+            # Table I's scene: where it was demonstrated, with the world's own physics
+            as_demonstrated[name] = dataclasses.replace(
+                task,
+                where=[SE3.identity()],
+                perceived=perceived_poses([start], errors[:1]),
+                physics=[true_physics(geometry)],
+            )
             trials[name] = {}
-            for way in _methods(name, opt):
+            for way in methods_of(name, opt):
                 method = way.name
 
                 def job(task: _Task = task, way: Method = way) -> dict[str, Any]:
@@ -681,7 +681,7 @@ def run_experiments(
         sources = dict(offsets)
         sources["average"] = mean_pose(SE3.concatenate(list(offsets.values())))
         cross: dict[str, dict[str, bool]] = {}
-        for name, task in tasks.items():
+        for name, task in as_demonstrated.items():
             cross[name] = {}
             for source, offset in sources.items():
 
@@ -697,6 +697,14 @@ def run_experiments(
     results = _results(opt, trials, cross)
     results["seconds"] = time.perf_counter() - session + resumed
     return results
+
+
+def measured(trial: dict[str, Any]) -> bool:
+    """Does an execution (its ``results.json`` record) count for the execution error (Fig. 7)?
+    Only if it held the handle to the end without a collision: one that missed the handle
+    moves freely and would show no error at all, one that hit something was pushed off its
+    path by that."""
+    return bool(trial["grasped"] and trial["held"] and not trial["collided"])
 
 
 def _results(
@@ -716,9 +724,7 @@ def _results(
         }
 
     def errors(runs: list[Trial]) -> dict[str, Any]:
-        # only executions that held the handle to the end: one that missed it moves freely
-        # and would show no error at all
-        kept = [t for t in runs if t.grasped and t.held]
+        kept = [t for t in runs if measured(dataclasses.asdict(t))]
         if not kept:
             return {"executions": 0, "mean": None, "max": None, "curve": []}
         return {
@@ -735,7 +741,7 @@ def _results(
     }
     return {
         "tasks": list(opt.tasks),
-        "robot": ROBOTS[opt.robot],
+        "robot": ROBOT,
         "sim_to_real": opt.gaps.record(),
         **methods,
         "cross_grasp": cross,
@@ -756,15 +762,15 @@ def _results(
 
 def error_curves_figure(results: dict[str, Any]) -> Any:
     """Fig. 7 from ``results.json``: the execution error over the normalised path length of
-    the executions that held the handle, all of a method's as the band, their mean as the
-    line."""
+    the executions that count (:func:`measured`), all of a method's as the band, their mean
+    as the line."""
     from demo2robot.plots import execution_error_figure
 
     curves: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for task in results["execution_error_mm"]:
         curves[task] = {}
         for name, method in (("corrected", "adapted"), ("interpolated", "interpolated")):
-            kept = [t for t in results["trials"][task][method] if t["grasped"] and t["held"]]
+            kept = [t for t in results["trials"][task][method] if measured(t)]
             if kept:
                 runs = np.array([t["curve_mm"] for t in kept])
                 s = (np.arange(runs.shape[1]) + 0.5) / runs.shape[1]
@@ -882,9 +888,9 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
         "",
         "## 2. Table I: each task (rows) with each task's hand-to-gripper offset (columns)",
         "",
-        "○ success, - failure (one execution each, the scene at its first pose); ours, then "
-        "the paper's in brackets. The diagonal is the approach; no column should work for "
-        "every task. `average` is the mean of the offsets of the tasks run"
+        "○ success, - failure (one execution each, the scene where it was demonstrated); "
+        "ours, then the paper's in brackets. The diagonal is the approach; no column should "
+        "work for every task. `average` is the mean of the offsets of the tasks run"
         + ("." if all_tasks else ", not the paper's five, so it has no paper result here."),
         "",
         "| task \\ grasp | " + " | ".join(sources) + " |",
@@ -907,7 +913,7 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
         "",
         "Distance of every executed TCP position to the nearest point of the commanded path, "
         "models with grasp adaption from corrected or interpolated trajectories, over the "
-        "executions (n) that held the handle to the end. Paper: "
+        "executions (n) that held the handle to the end without a collision. Paper: "
         f"{PAPER['execution_error']}.",
         "",
         "| task | corrected mean | max | n | interpolated mean | max | n |",
@@ -927,6 +933,14 @@ def report_markdown(results: dict[str, Any], figures: Sequence[str] = (), note: 
     if figures:
         lines += ["", "## Figures", ""]
         lines += [f"![{name}]({name})" for name in figures]
+        # Fig. 5 is of the approach's first execution in the arm's reach
+        lines += [
+            f"No snapshots of {t}: none of the approach's executions was in the arm's reach."
+            for t in tasks
+            if f"fig5_{t}.png" not in figures
+            and opts.get("snapshots")
+            and all(r["failure"] == "unreachable" for r in results["trials"][t]["adapted"])
+        ]
     if note:
         lines += ["", note]
     return "\n".join(lines) + "\n"

@@ -52,53 +52,12 @@ def site_pose(data: mujoco.MjData, site: int | str) -> SE3:
     return SE3(np.array(s.xmat, dtype=np.float64).reshape(3, 3), np.array(s.xpos))
 
 
-def body_position(data: mujoco.MjData, name: str) -> FloatArray:
-    """World position of a body, shape (3,), a copy."""
-    return np.array(data.body(name).xpos, dtype=np.float64)
-
-
 def body_velocity(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> FloatArray:
     """A body's spatial velocity in world-aligned axes, ``(wx, wy, wz, vx, vy, vz)``, the
     linear part at its centre of mass, shape (6,)."""
     out = np.zeros(6)
     mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, model.body(name).id, out, 0)
     return out
-
-
-def set_control(model: mujoco.MjModel, data: mujoco.MjData, actuator: str, value: float) -> None:
-    """Set an actuator's control input."""
-    data.ctrl[model.actuator(actuator).id] = value
-
-
-def set_mocap(model: mujoco.MjModel, data: mujoco.MjData, name: str, pose: SE3) -> None:
-    """Move a mocap body to a pose (length 1)."""
-    i = model.body(name).mocapid[0]
-    data.mocap_pos[i] = pose.translation[0]
-    data.mocap_quat[i] = xyzw_to_wxyz(pose.quat_xyzw[0])
-
-
-class MocapTrack:
-    """A mocap body's poses for a run of steps, converted once: ``set(data, k)`` moves the body
-    to the k-th (a loop of physics steps then pays no conversion per step)."""
-
-    def __init__(self, model: mujoco.MjModel, name: str, poses: SE3) -> None:
-        self.index = int(model.body(name).mocapid[0])
-        self.positions = np.ascontiguousarray(poses.translation)
-        self.quats = np.ascontiguousarray(xyzw_to_wxyz(poses.quat_xyzw))
-
-    def set(self, data: mujoco.MjData, k: int) -> None:
-        """Move the body to pose ``k``."""
-        data.mocap_pos[self.index] = self.positions[k]
-        data.mocap_quat[self.index] = self.quats[k]
-
-
-def set_free_joint(model: mujoco.MjModel, data: mujoco.MjData, joint: str, pose: SE3) -> None:
-    """Place a free joint's body at a pose, at rest."""
-    j = model.joint(joint)
-    a, v = j.qposadr[0], j.dofadr[0]
-    data.qpos[a : a + 3] = pose.translation[0]
-    data.qpos[a + 3 : a + 7] = xyzw_to_wxyz(pose.quat_xyzw[0])
-    data.qvel[v : v + 6] = 0.0
 
 
 def joint_position(data: mujoco.MjData, name: str) -> float:

@@ -1,17 +1,15 @@
 """MuJoCo scenes of the simulated tasks and the robots that execute plans in them.
 
-Two robots: the free-floating parallel gripper (:func:`build_scene`, :func:`execute`) with the
-geometry of a gripper spec (fingers and palm as in ``DESIGN.md``), welded with finite
-stiffness to a mocap body that follows the commanded TCP poses, a stand-in for an
-impedance-controlled arm; and the 7-DoF arm carrying that gripper (:func:`build_arm_scene`,
-:func:`execute_arm`, :mod:`demo2robot.sim.robot`), fixed at its base and driven through its
-joints. The fingers are coupled (one equality, one force-limited position actuator), as a real
-parallel gripper's are. The objects hang on their articulation (a door on a damped hinge, a
-drawer or a sliding door on a damped slide) with friction, so that a motion that fights the
-constraint meets resistance; the carried objects (the cereal box, the bowl) stand free on a
-table, with a shelf or an open drawer as their target. The objects' masses and their
-articulations' ranges, damping and friction are the world's (:mod:`demo2robot.sim.tasks`),
-like their geometry, or an execution's draw about them.
+The robot is the 7-DoF arm carrying a parallel gripper with the geometry of a gripper spec
+(fingers and palm as in ``DESIGN.md``; :func:`build_scene`, :func:`execute`,
+:mod:`demo2robot.sim.robot`), fixed at its base and driven through its joints by compliant
+position actuators. The fingers are coupled (one equality, one force-limited position
+actuator), as a real parallel gripper's are. The objects hang on their articulation (a door on
+a damped hinge, a drawer or a sliding door on a damped slide) with friction, so that a motion
+that fights the constraint meets resistance; the carried objects (the cereal box, the bowl)
+stand free on a table, with a shelf or an open drawer as their target. The objects' masses and
+their articulations' ranges, damping and friction are the world's
+(:mod:`demo2robot.sim.tasks`), like their geometry, or an execution's draw about them.
 
 An execution's outcome is its first failure in time (:func:`outcome`): a collision, no grasp,
 or the manipulation not done (:data:`FAILURES`; ``unreachable`` is the arm's planner's).
@@ -33,7 +31,7 @@ from demo2robot.arm.ik import JointTrajectory
 from demo2robot.arm.model import Robot
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.retarget import RobotTrajectory
-from demo2robot.se3 import SE3, interpolate
+from demo2robot.se3 import SE3
 from demo2robot.sim import mujoco_adapter as mj
 from demo2robot.sim.meshes import (
     Box,
@@ -45,14 +43,10 @@ from demo2robot.sim.meshes import (
     target_region,
 )
 from demo2robot.sim.robot import (
-    FINGER_GEOMS,
-    GRIPPER_PREFIX,
-    SQUEEZE,
     ArmHandles,
     ArmOptions,
     JointSchedule,
     add_arm,
-    dwells,
     insert_dwells,
 )
 from demo2robot.sim.tasks import (
@@ -76,11 +70,6 @@ DONE_FRACTION = 0.8
 
 #: physics time step, seconds
 TIMESTEP = 0.002
-#: time constant (s) of the weld that pulls the gripper to the commanded pose (MuJoCo's
-#: solref): the compliance of an impedance-controlled arm such as the PR2's, a few hertz of
-#: bandwidth, so that a motion that fights a mechanism pushes the gripper off its path instead
-#: of tearing the handle out of the fingers
-WELD_TIMECONST = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,7 +97,7 @@ class Scene:
         The furniture's geoms (a table, a shelf, a drawer): the robot touching them at any
         time is a collision.
     robot : Robot or None
-        The arm standing in the scene (:func:`build_arm_scene`); None for the free gripper.
+        The arm standing in the scene (:func:`build_scene`).
     friction_scale : float
         Factor on every geom's sliding friction (an execution's drawn physics).
     """
@@ -189,56 +178,7 @@ def _object_geoms(parts: Parts, offset: SE3, mass: float) -> str:
     return "\n      ".join(_geom(p, offset, f'density="{density:.6g}"') for p in parts.primitives)
 
 
-def _gripper(spec: GripperSpec, start: SE3) -> tuple[str, str, str]:
-    """The gripper's bodies, its equalities and its actuator."""
-    o, t, w, length = (
-        spec.max_opening / 2,
-        spec.finger_thickness,
-        spec.finger_width,
-        spec.finger_length,
-    )
-    palm = np.asarray(spec.palm_size) / 2
-    finger = np.array([w / 2, t / 2, length / 2])
-    pad = 'friction="1.5 0.005 0.0001" condim="4" mass="0.05"'
-    eye = np.eye(3)
-    bodies = f"""
-    <body name="target" mocap="true" {mj.mjcf_pose(start)}/>
-    <body name="gripper" {mj.mjcf_pose(start)} gravcomp="1">
-      <freejoint name="gripper_free"/>
-      <inertial pos="0 0 {-length / 2 - palm[2]:.6g}" mass="1.0" diaginertia="0.004 0.004 0.004"/>
-      {_geom(Box("gripper_palm", np.array([0.0, 0.0, -length / 2 - palm[2]]), palm, eye), _ID)}
-      <body name="finger_left" gravcomp="1">
-        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 {o - 0.0005:.6g}"
-               damping="300" solreflimit="0.002 1"/>
-        {_geom(Box("gripper_finger_left", np.array([0.0, o + t / 2, 0.0]), finger), _ID, pad)}
-      </body>
-      <body name="finger_right" gravcomp="1">
-        <joint name="finger_right" type="slide" axis="0 1 0" range="0 {o - 0.0005:.6g}"
-               damping="300" solreflimit="0.002 1"/>
-        {_geom(Box("gripper_finger_right", np.array([0.0, -o - t / 2, 0.0]), finger), _ID, pad)}
-      </body>
-    </body>"""
-    equality = f"""
-    <weld body1="target" body2="gripper" relpose="0 0 0 1 0 0 0" solref="{WELD_TIMECONST} 1"/>
-    <joint joint1="finger_left" joint2="finger_right" polycoef="0 1 0 0 0" solref="0.005 1"/>"""
-    # one actuator on the fingers' mean opening: it pushes both, the equality keeps them equal;
-    # closing commands a position past fully closed, so that the fingers squeeze whatever they
-    # hold with their full force, as a force-limited gripper does
-    actuator = f"""
-    <position name="grip" tendon="grip" kp="1500" forcerange="-40 40"
-              ctrlrange="0 {o + SQUEEZE:.6g}"/>"""
-    return bodies, equality, actuator
-
-
 _ID = SE3.identity(1)
-
-_TENDON = """
-  <tendon>
-    <fixed name="grip">
-      <joint joint="finger_left" coef="0.5"/>
-      <joint joint="finger_right" coef="0.5"/>
-    </fixed>
-  </tendon>"""
 
 
 def _joint(a: Articulation) -> str:
@@ -301,32 +241,6 @@ _OPTION = f'<option timestep="{TIMESTEP}" gravity="0 0 -9.81" cone="elliptic" im
 
 
 def build_scene(
-    geometry: Geometry,
-    gripper: GripperSpec,
-    start: SE3,
-    physics: PhysicsParameters | None = None,
-) -> Scene:
-    """The MJCF scene of a task with the free gripper at ``start`` (``T_world_tcp``), the
-    object's physical parameters ``physics`` (default: the world's own,
-    :func:`~demo2robot.sim.tasks.true_physics`)."""
-    world, scene = _world(geometry, physics)
-    bodies, equality, actuator = _gripper(gripper, start)
-    xml = f"""<mujoco model="demo2robot">
-  {mj.COMPILER}
-  {_OPTION}
-  <worldbody>{world}
-    {bodies}
-  </worldbody>
-  {_TENDON}
-  <equality>{equality}
-  </equality>
-  <actuator>{actuator}
-  </actuator>
-</mujoco>"""
-    return dataclasses.replace(scene, xml=xml)
-
-
-def build_arm_scene(
     geometry: Geometry,
     robot: Robot,
     gripper: GripperSpec,
@@ -472,58 +386,6 @@ class _Watch:
             self.grasped = bool(self.closing[k]) and both
 
 
-def _with_dwells(traj: RobotTrajectory, dwell: float) -> tuple[FloatArray, SE3, NDArray[np.bool_]]:
-    """The commanded schedule: the trajectory from time 0, held still for ``dwell`` seconds
-    wherever the gripper closes or opens (it does so just after the last pose before the
-    change, so that the poses' times increase strictly for their interpolation)."""
-    t = np.asarray(traj.timestamps, dtype=np.float64) - traj.timestamps[0]
-    times, index, states = dwells(t, traj.gripper_closed, dwell, lead=1e-6)
-    return times, traj.tcp[index], states
-
-
-def execute(
-    scene: Scene,
-    traj: RobotTrajectory,
-    gripper: GripperSpec,
-    dwell: float = 0.4,
-    settle: float = 0.5,
-    observe: Callable[[float, mujoco.MjModel, mujoco.MjData], None] | None = None,
-) -> Execution:
-    """Run the gripper along ``traj`` in the scene: follow the TCP poses in time, close at the
-    grasp and open before the retreat (each after a ``dwell`` at rest), then ``settle``.
-    ``observe`` is called after every step with the fraction of the run done (e.g. to take
-    snapshots)."""
-    model = scene.compile()
-    data = mujoco.MjData(model)
-    times, poses, closed = _with_dwells(traj, dwell)
-    mj.set_free_joint(model, data, "gripper_free", poses[0])
-    mj.set_mocap(model, data, "target", poses[0])
-    mujoco.mj_forward(model, data)
-    start = 0.0 if scene.joint is None else mj.joint_position(data, scene.joint)
-    steps = int(np.ceil((times[-1] + settle) / TIMESTEP))
-    executed = np.empty((steps, 3))
-    stamps = np.arange(steps, dtype=np.float64) * TIMESTEP
-    # the commanded pose and gripper state of every step, at once (the settle holds the end)
-    held = np.minimum(stamps, times[-1])
-    targets = interpolate(times, poses, held)
-    closing = closed[np.searchsorted(times, held, side="right") - 1]
-    track = mj.MocapTrack(model, "target", targets)
-    names = mj.geom_names(model)
-    ours = np.array([n.startswith(GRIPPER_PREFIX) for n in names])
-    fingers = np.array([n in FINGER_GEOMS for n in names])
-    watch = _Watch(scene, names, ours, np.zeros(len(names), dtype=bool), fingers, closing, dwell)
-    close = gripper.max_opening / 2 + SQUEEZE
-    for k in range(steps):
-        track.set(data, k)
-        mj.set_control(model, data, "grip", close if closing[k] else 0.0)
-        mujoco.mj_step(model, data)
-        executed[k] = mj.body_position(data, "gripper")
-        if observe is not None:
-            observe((k + 1) / steps, model, data)
-        watch.step(k, data)
-    return _execution(model, data, scene, start, executed, poses, watch)
-
-
 def _execution(
     model: mujoco.MjModel,
     data: mujoco.MjData,
@@ -583,20 +445,20 @@ class Plan:
         return cls(joints.timestamps, joints.joints, np.asarray(motion.gripper_closed), motion.tcp)
 
 
-def execute_arm(
+def execute(
     scene: Scene,
     plan: Plan,
     dwell: float = 0.4,
     settle: float = 0.5,
     observe: Callable[[float, mujoco.MjModel, mujoco.MjData], None] | None = None,
 ) -> Execution:
-    """Run the arm of a :func:`build_arm_scene` scene along ``plan``: the joints in time (a
+    """Run the arm of a :func:`build_scene` scene along ``plan``: the joints in time (a
     cubic schedule through the plan's stamps, :class:`~demo2robot.sim.robot.JointSchedule`),
     the gripper closed at the grasp and opened before the retreat (each after a ``dwell`` at
     rest), then ``settle`` seconds holding the end. ``observe`` is called after every step
     with the fraction of the run done (e.g. to take snapshots)."""
     if scene.robot is None:
-        raise ValueError("the scene has no arm: build it with build_arm_scene")
+        raise ValueError("the scene has no arm: build it with build_scene")
     model = scene.compile()
     data = mujoco.MjData(model)
     arm = ArmHandles(model, scene.robot)

@@ -15,8 +15,8 @@ MuJoCo's model editing (:class:`mujoco.MjSpec`): :func:`add_arm` edits a scene's
   every joint the same closed-loop bandwidth with critical damping,
   ``kp = M_ii w^2``, ``kv = 2 zeta M_ii w`` (``M_ii`` the joint's inertia at the rest posture,
   gripper and motor armature included; :func:`joint_gains`). The default, ``w = 20 rad/s``
-  (3.2 Hz), is the natural frequency of the mocap weld that stood in for the arm so far (a
-  0.05 s time constant): a motion that fights a mechanism pushes the arm off its path rather
+  (3.2 Hz, a 0.05 s time constant), a few hertz of bandwidth as an impedance-controlled
+  arm's (the PR2's): a motion that fights a mechanism pushes the arm off its path rather
   than tearing the handle out of the fingers; the TCP's stiffness is then of the order of a
   Cartesian impedance controller's (a few hundred to a few thousand N/m).
 * **Gravity compensation** on every arm and gripper body (MuJoCo's ``gravcomp``), delivered
@@ -27,12 +27,11 @@ MuJoCo's model editing (:class:`mujoco.MjSpec`): :func:`add_arm` edits a scene's
   mass and inertia from the link capsules; a reflected motor inertia (``armature``) of
   0.1 kg m^2 per joint, as in MuJoCo Menagerie's Panda.
 
-The gripper is the one the free-floating executor used (:mod:`demo2robot.sim.physics`): a body
-``gripper`` at the TCP (``T_flange_tcp`` = the spec's ``tcp_in_flange``) on the flange's link,
-the palm and two fingers as boxes of the spec's dimensions (:meth:`GripperSpec.boxes`), the
-fingers on slide joints coupled by an equality, one force-limited position actuator ``grip`` on
-the fixed tendon ``grip`` of their mean opening, friction pads. There is no mocap body and no
-weld.
+The gripper is a body ``gripper`` at the TCP (``T_flange_tcp`` = the spec's ``tcp_in_flange``)
+on the flange's link, the palm and two fingers as boxes of the spec's dimensions
+(:meth:`GripperSpec.boxes`), the fingers on slide joints coupled by an equality, one force-
+limited position actuator ``grip`` on the fixed tendon ``grip`` of their mean opening, friction
+pads.
 
 Names in the scene: everything of the arm carries :data:`ARM_PREFIX` (bodies ``arm_link0`` ..
 ``arm_link7``, joints and their actuators ``arm_joint1`` .., sites ``arm_flange`` and
@@ -87,8 +86,7 @@ PANDA_LINK_MASSES = (0.630, 4.971, 0.647, 3.229, 3.588, 1.226, 1.667, 0.736)
 #: joint torque limits, N m (Franka's "control parameters")
 PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 #: the closed gripper's command lies this far (m) past fully closed, so that the fingers
-#: squeeze what they hold with their full force (the free gripper of
-#: :mod:`demo2robot.sim.physics` too)
+#: squeeze what they hold with their full force, as a force-limited gripper does
 SQUEEZE = 0.03
 
 
@@ -727,7 +725,7 @@ class ArmRun:
 
 
 def dwells(
-    times: ArrayLike, closed: ArrayLike, dwell: float, lead: float = 0.0
+    times: ArrayLike, closed: ArrayLike, dwell: float
 ) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.bool_]]:
     """A schedule held still for ``dwell`` seconds wherever the gripper closes or opens: at
     the last stamp before the change, with the new state, later stamps shifted by the dwells
@@ -740,8 +738,6 @@ def dwells(
     closed : array-like of bool, shape (m,)
     dwell : float
         s.
-    lead : float
-        How long after the old stamp the new state starts (0: at it), s.
 
     Returns
     -------
@@ -759,7 +755,7 @@ def dwells(
     shift = 0.0
     for i in range(len(t)):
         if i and c[i] != c[i - 1]:
-            for extra in (lead, dwell):
+            for extra in (0.0, dwell):
                 out.append(t[i - 1] + shift + extra)
                 index.append(i - 1)
                 states.append(bool(c[i]))
