@@ -181,3 +181,26 @@ def test_bad_experiment_arguments_exit_2_before_any_work(tmp_path, monkeypatch, 
     assert r.exit_code == 2 and message in r.output, r.output
     assert not (tmp_path / "r").exists()
     assert (tmp_path / "file.txt").read_text() == "a file\n"
+
+
+def test_failure_causes_split_what_the_executions_measured():
+    def trial(failure, grasped=False, held=False, collision=None):
+        return {"failure": failure, "grasped": grasped, "held": held, "collision": collision}
+
+    runs = [
+        trial(None, True, True),
+        trial("unreachable"),
+        trial("not_done", grasped=True, held=False),  # the handle slipped out
+        trial("not_done", grasped=True, held=True),  # held on, the door opened too little
+        trial("collision", collision=["arm_link6", "table"]),
+        trial("collision", collision=["gripper_palm", "door_panel"]),
+        trial("collision", collision=["arm_link6", "table"]),
+    ]
+    text = experiments.failure_causes(runs)
+    assert text == (
+        "1 unreachable (the IK found no joint path); "
+        "1 not_done, lost from the fingers before the release; "
+        "1 not_done, held but moved too little or not placed; "
+        "3 collision, most often arm_link6 on table (2)"
+    )
+    assert experiments.failure_causes(runs[:1]) == ""

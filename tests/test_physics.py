@@ -235,3 +235,46 @@ def test_error_profile_puts_each_error_where_it_happened_along_the_path():
     s, err = error_profile(np.column_stack([x, lateral, np.zeros_like(x)]), path, bins=4)
     np.testing.assert_allclose(s, [0.125, 0.375, 0.625, 0.875])
     np.testing.assert_allclose(err, [0.0, 0.0, 0.0, 0.01], atol=1e-12)
+
+
+def _touching(robot_geom, other_geom):
+    """A model of two overlapping boxes, stepped once: the robot's geom on the other."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(
+        f"""<mujoco><worldbody>
+        <body><freejoint/><geom name="{robot_geom}" type="box" size="0.05 0.05 0.05"/></body>
+        <body pos="0.09 0 0"><freejoint/>
+          <geom name="{other_geom}" type="box" size="0.05 0.05 0.05"/></body>
+        </worldbody></mujoco>"""
+    )
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+@pytest.mark.parametrize(
+    ("robot_geom", "other_geom", "grasped", "collides"),
+    [
+        ("arm_link2_housing", "door_panel", True, True),  # the door swung into the arm
+        ("arm_link2_housing", "handle_bar", True, True),  # a link is never on the object
+        ("gripper_palm", "door_panel", True, False),  # the hand holding the door may touch it
+        ("gripper_palm", "door_panel", False, True),  # ... not before its grasp
+        ("gripper_palm", "handle_bar", False, False),  # the grasp's own part
+        ("gripper_palm", "table", True, True),  # the furniture never
+    ],
+)
+def test_what_counts_as_a_collision(robot_geom, other_geom, grasped, collides):
+    from demo2robot.sim.physics import _Watch
+
+    model, data = _touching(robot_geom, other_geom)
+    names = mj.geom_names(model)
+    scene = Scene("", "object", SE3.identity(), ("handle_bar",), furniture=("table",))
+    arm = np.array([n.startswith("arm_") for n in names])
+    gripper = np.array([n.startswith("gripper_") for n in names])
+    closing = np.array([False, True])
+    watch = _Watch(scene, names, gripper, arm, np.zeros(len(names), bool), closing, 0.4)
+    watch.grasped = grasped
+    assert data.ncon > 0
+    watch.step(0, data)
+    assert bool(watch.collisions) == collides

@@ -59,6 +59,7 @@ from demo2robot.se3 import SE3
 from demo2robot.sim import TASKS, Geometry, TrackerOptions, moved, write_demonstrations
 from demo2robot.sim.knowledge import given_mesh, perceived_poses, perception_errors
 from demo2robot.sim.physics import (
+    FAILURES,
     Execution,
     Plan,
     Scene,
@@ -80,15 +81,15 @@ ROBOT = "panda"
 #: (:func:`arm_stand`): how far behind the hand's grasp point along its approach from rest,
 #: how far below it and how far to its left, m. Chosen by ``benchmarks/choose_stands.py``
 #: (:func:`demo2robot.arm.stand.choose_stand` over a grid) on the motions of every method alike
-#: at the demonstrated pose and at four placements drawn with another seed than the
-#: experiments'; the fraction of those motions' poses in reach: bowl, drawer, slide 1.0, door
-#: 0.97, cereal 0.72 (the best of the grid)
+#: at the demonstrated pose and at ten placements drawn with another seed than the
+#: experiments'; the fraction of those motions' poses in reach: bowl 1.0, drawer 0.999, slide
+#: 0.996, door 0.996, cereal 0.66 (the best of the grid)
 STANDS = {
-    "cereal": (0.65, 0.1, 0.3),
+    "cereal": (0.5, 0.3, 0.3),
     "bowl": (0.65, 0.3, 0.0),
-    "door": (0.2, 0.1, -0.3),
+    "door": (0.2, 0.3, -0.45),
     "drawer": (0.5, -0.1, -0.15),
-    "slide": (0.2, 0.3, -0.3),
+    "slide": (0.35, 0.3, -0.3),
 }
 
 #: the tasks whose motion a mechanism constrains: Fig. 7's
@@ -793,6 +794,32 @@ PAPER = {
 }
 
 
+def failure_causes(runs: Sequence[dict[str, Any]]) -> str:
+    """What the failed executions (``results.json`` records) measured, by first failure:
+    ``unreachable`` (no joint path), ``no_grasp``, ``not_done`` split into the object lost
+    before the release (grasped, not held at the end) and the mechanism moved too little or
+    the object not placed, and ``collision`` with its most frequent pair of geoms."""
+    parts = []
+    failed = [t for t in runs if t.get("failure")]
+    count = {f: [t for t in failed if t["failure"] == f] for f in FAILURES}
+    if count["unreachable"]:
+        parts.append(f"{len(count['unreachable'])} unreachable (the IK found no joint path)")
+    if count["no_grasp"]:
+        parts.append(f"{len(count['no_grasp'])} no_grasp (not both fingers on it)")
+    lost = [t for t in count["not_done"] if t["grasped"] and not t["held"]]
+    short = len(count["not_done"]) - len(lost)
+    if lost:
+        parts.append(f"{len(lost)} not_done, lost from the fingers before the release")
+    if short:
+        parts.append(f"{short} not_done, held but moved too little or not placed")
+    if count["collision"]:
+        pairs = [" on ".join(t["collision"]) for t in count["collision"] if t.get("collision")]
+        top = max(set(pairs), key=pairs.count) if pairs else ""
+        first = f", most often {top} ({pairs.count(top)})" if top else ""
+        parts.append(f"{len(count['collision'])} collision{first}")
+    return "; ".join(parts)
+
+
 def differences(results: dict[str, Any]) -> list[str]:
     """The outcomes that differ from the paper's, each with what the executions measured:
     how many of them failed and how (their first failure), and where the paper's rate lies
@@ -806,7 +833,10 @@ def differences(results: dict[str, Any]) -> list[str]:
             rate = paper / 5
             if r["successes"] / max(n, 1) == rate:
                 continue
-            why = ", ".join(f"{v} {k}" for k, v in r.get("failures", {}).items())
+            runs = results.get("trials", {}).get(task, {}).get(method, [])
+            why = failure_causes(runs) or ", ".join(
+                f"{v} {k}" for k, v in r.get("failures", {}).items()
+            )
             outside = "outside" if not low <= rate <= high else "inside"
             out.append(
                 f"- **{task}, {method}**: {r['successes']} of {n} against the paper's "

@@ -329,7 +329,8 @@ class _Watch:
 
     A collision is a contact of the robot's geoms (the gripper's and the arm's) with anything
     but the object's graspable part before the grasp is made, with the furniture at any time,
-    or of the arm with itself or its gripper at any time (the gripper's fingers touching each
+    of an arm link with anything at any time (the object too: a door swung into the arm), or
+    of the arm with itself or its gripper at any time (the gripper's fingers touching each
     other are not one).
     """
 
@@ -344,7 +345,7 @@ class _Watch:
         dwell: float,
     ) -> None:
         self.names, self.fingers, self.closing = names, fingers, closing
-        self.gripper, self.ours = gripper, gripper | arm
+        self.gripper, self.arm, self.ours = gripper, arm, gripper | arm
         self.graspable = np.array([n in scene.graspable for n in names])
         self.fixed = np.array([n in scene.furniture for n in names])
         self.last_closed = int(np.flatnonzero(closing)[-1]) if closing.any() else -1
@@ -377,6 +378,7 @@ class _Watch:
             if (
                 self.fixed[other]
                 or itself
+                or (self.arm[me] and not ours[other])
                 or (not self.grasped and not g[other] and not ours[other])
             ):
                 if self.collision_time is None:
