@@ -517,14 +517,18 @@ def _figures(task: _Task, learned: LearnedTask, spec: GripperSpec, out: Path) ->
 class _Snapshots:
     """Pictures of one execution per task, taken at :data:`SNAPSHOT_AT`."""
 
-    def __init__(self, task: str, out: Path) -> None:
-        self.task, self.out = task, out
+    def __init__(self, task: str, out: Path, base: SE3) -> None:
+        self.task, self.out, self.base = task, out, base
         self.images: list[np.ndarray] = []
 
     def observer(self, geometry: Geometry) -> Callable[[float, Any, Any], None]:
         from demo2robot.sim.render import Snapshotter
 
-        look_at = np.asarray(geometry.pose_at([0.0]).translation[0])
+        # from the side of the line from the arm's base to the object, both in view
+        target = np.asarray(geometry.pose_at([0.0]).translation[0])
+        base = self.base.translation[0]
+        look_at = 0.5 * (target + base)
+        along = np.degrees(np.arctan2(*(target - base)[1::-1]))
         shooter: list[Snapshotter] = []
         due = list(SNAPSHOT_AT)
 
@@ -533,9 +537,8 @@ class _Snapshots:
                 return
             due.pop(0)
             if not shooter:
-                # from behind and above the robot's base, looking along +x at the object
                 shooter.append(
-                    Snapshotter(model, look_at, distance=1.3, azimuth=20.0, elevation=-30.0)
+                    Snapshotter(model, look_at, distance=1.8, azimuth=along - 90, elevation=-30)
                 )
             self.images.append(shooter[0].capture(data))
             if not due:
@@ -648,7 +651,11 @@ def run_experiments(
                 def job(task: _Task = task, way: Method = way) -> dict[str, Any]:
                     say(f"{task.name}: {way.name}", finished[0])
                     ours = way.name == "adapted"
-                    shots = _Snapshots(task.name, work) if ours and opt.snapshots and work else None
+                    shots = (
+                        _Snapshots(task.name, work, task.robot.base_pose)
+                        if ours and opt.snapshots and work
+                        else None
+                    )
                     observer = shots.observer if shots is not None else None
                     learned, runs = _run(
                         task, spec, opt, opt.executions, done, observer, method=way
