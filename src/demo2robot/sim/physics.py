@@ -1,4 +1,4 @@
-"""MuJoCo scenes of the simulated tasks and the robots that execute plans in them.
+"""MuJoCo scenes of the simulated tasks and the arm that executes plans in them.
 
 The robot is the 7-DoF arm carrying a parallel gripper with the geometry of a gripper spec
 (fingers and palm as in ``DESIGN.md``; :func:`build_scene`, :func:`execute`,
