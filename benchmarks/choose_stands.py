@@ -81,8 +81,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             model = object_from_mesh(given_mesh(geometry, opt.gaps, seed=opt.seed), name=name)
             seen = read_trajectory(folders[0] / "object.tum").poses[0:1]
-            other = dataclasses.replace(opt, seed=opt.seed + 1, executions=args.placements)
-            starts = [seen] + [p @ seen for p in placements(other, seen.translation[0])]
+            # the demonstrated pose, then --placements others (the first of placements())
+            other = dataclasses.replace(opt, seed=opt.seed + 1, executions=args.placements + 1)
+            starts = [p @ seen for p in placements(other, seen.translation[0])]
             models = [
                 learn(
                     folders,

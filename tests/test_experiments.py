@@ -27,7 +27,7 @@ def test_quick_experiment_writes_the_report(tmp_path):
     gaps = results["sim_to_real"]
     assert gaps and all(isinstance(v, float) and v > 0 for v in gaps.values())
     assert all(name.rsplit("_", 1)[1] in ("deg", "mm", "pct") for name in gaps)
-    assert results["tasks"] == ["cereal", "slide"]
+    assert results["tasks"] == ["bowl", "slide"]
     for method in ("adapted", "unadapted"):
         for task in results["tasks"]:
             record, runs = results[method][task], results["trials"][task][method]
@@ -46,7 +46,7 @@ def test_quick_experiment_writes_the_report(tmp_path):
             assert len(error["curve"]) == ExperimentOptions().curve_points
     readme = (out / "README.md").read_text()
     assert "Table I" in readme and "Where this differs from the paper" in readme
-    for name in ("fig2_slide.png", "fig4_cereal.png", "fig6_cereal.png", "fig7.png"):
+    for name in ("fig2_slide.png", "fig4_bowl.png", "fig6_bowl.png", "fig7.png"):
         assert (out / name).stat().st_size > 1000
         assert f"]({name})" in readme
     # the snapshots are there where this machine renders (of the approach's first execution

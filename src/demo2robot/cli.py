@@ -678,7 +678,7 @@ def export_cmd(
 def experiment_cmd(
     out: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
     quick: Annotated[
-        bool, typer.Option(help="Cereal and slide only, two demonstrations, one execution.")
+        bool, typer.Option(help="Bowl and slide only, two demonstrations, one execution.")
     ] = False,
     tasks: Annotated[
         str | None, typer.Option(help="Comma-separated tasks (default: all five).")
@@ -729,7 +729,7 @@ def experiment_cmd(
 
     chosen = tuple(t.strip() for t in tasks.split(",")) if tasks else None
     base = (
-        ExperimentOptions(tasks=("cereal", "slide"), demonstrations=2, executions=1)
+        ExperimentOptions(tasks=("bowl", "slide"), demonstrations=2, executions=1)
         if quick
         else ExperimentOptions()
     )

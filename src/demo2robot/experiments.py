@@ -202,11 +202,12 @@ class ExperimentOptions:
 
 
 def placements(options: ExperimentOptions, about: np.ndarray) -> list[SE3]:
-    """The scene's poses in the executions: turns about the vertical through ``about`` and
-    shifts in the floor plane, seeded."""
+    """The scene's poses in the executions: the first as demonstrated (so that even a run of
+    one execution executes where the arm's stand was chosen for), the others turned about
+    the vertical through ``about`` and shifted in the floor plane, seeded."""
     rng = np.random.default_rng([options.seed, 7])
-    out = []
-    for _ in range(options.executions):
+    out = [SE3.identity()]
+    for _ in range(options.executions - 1):
         turn = Rotation.from_euler("z", rng.uniform(-options.turn, options.turn)).as_matrix()
         shift = np.append(rng.uniform(-options.shift, options.shift, 2), 0.0)
         out.append(SE3(turn[None], (about - turn @ about + shift)[None]))
