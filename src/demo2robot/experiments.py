@@ -822,7 +822,7 @@ def failure_causes(runs: Sequence[dict[str, Any]]) -> str:
         parts.append(f"{short} not_done, held but moved too little or not placed")
     if count["collision"]:
         pairs = [" on ".join(t["collision"]) for t in count["collision"] if t.get("collision")]
-        top = max(set(pairs), key=pairs.count) if pairs else ""
+        top = max(sorted(set(pairs)), key=pairs.count) if pairs else ""  # ties: by name
         first = f", most often {top} ({pairs.count(top)})" if top else ""
         parts.append(f"{len(count['collision'])} collision{first}")
     return "; ".join(parts)
