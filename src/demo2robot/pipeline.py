@@ -20,15 +20,16 @@ from demo2robot.correct.problem import mean_pose
 from demo2robot.errors import InputError
 from demo2robot.io import read_trajectory
 from demo2robot.io.outputs import atomic_directory, write_correction
-from demo2robot.motion import MotionModel, MotionOptions, fit_motion_model, object_frame
 from demo2robot.outliers import ScreenOptions, screen
 from demo2robot.retarget import RobotTrajectory, follow_hand, retarget
 from demo2robot.se3 import SE3
 from demo2robot.segment import Segmentation, SegmentOptions, segment
 from demo2robot.trajectory import Trajectory
 
-if TYPE_CHECKING:  # grasp adaption (trimesh, fcl) is imported only by what uses it
+if TYPE_CHECKING:  # grasp adaption (trimesh, fcl) and the motion models (gmr, scipy.stats)
+    # are imported only by what uses them: `correct` needs neither
     from demo2robot.grasp import GraspOptions, GraspResult, GripperSpec, ObjectModel
+    from demo2robot.motion import MotionModel, MotionOptions
 
 log = logging.getLogger(__name__)
 
@@ -258,6 +259,7 @@ def learn(
         load_object,
         score_grasp,
     )
+    from demo2robot.motion import fit_motion_model, object_frame
 
     clock = time.perf_counter()
     seconds: dict[str, float] = {}

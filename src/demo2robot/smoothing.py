@@ -16,6 +16,42 @@ def _uniform_grid(timestamps: FloatArray) -> FloatArray:
     return timestamps[0] + step * np.arange(n)
 
 
+def _derivative_rows(x: FloatArray, order: int, deriv: int) -> FloatArray:
+    """Rows that evaluate the ``deriv``-th derivative of a polynomial of degree ``order`` (its
+    coefficients in increasing powers) at the points ``x``: shape (len(x), order + 1)."""
+    rows = np.zeros((len(x), order + 1))
+    for j in range(deriv, order + 1):
+        factor = float(np.prod(np.arange(j - deriv + 1, j + 1)))  # j! / (j - deriv)!
+        rows[:, j] = factor * x ** (j - deriv)
+    return rows
+
+
+def savgol_filter(
+    values: FloatArray, window: int, order: int, deriv: int = 0, delta: float = 1.0
+) -> FloatArray:
+    """Savitzky–Golay filter of uniformly sampled ``values`` (n, d) along axis 0: each sample
+    is the ``deriv``-th derivative (per ``delta``) of the least-squares polynomial of degree
+    ``order`` through the ``window`` (odd, at most n) samples centred on it; the first and last
+    ``window // 2`` samples take the polynomial through the first or last window (scipy's
+    ``mode="interp"``). A small least-squares fit in numpy: scipy.signal costs 0.4 s to import."""
+    y = np.asarray(values, dtype=np.float64)
+    n, half = len(y), window // 2
+    if window % 2 != 1 or not 0 <= order < window <= n or deriv < 0:
+        raise ValueError(f"need an odd window <= {n} samples above order {order}, got {window}")
+    x = np.arange(window, dtype=np.float64)
+    fit = np.linalg.pinv(np.vander(x, order + 1, increasing=True))  # (order + 1, window)
+    scale = delta**-deriv
+    out = np.empty_like(y)
+    centre = _derivative_rows(x[half : half + 1], order, deriv) @ fit  # (1, window)
+    windows = np.lib.stride_tricks.sliding_window_view(y, window, axis=0)  # (n-w+1, d, w)
+    out[half : n - half] = (windows @ centre[0]) * scale
+    if half:
+        out[:half] = _derivative_rows(x[:half], order, deriv) @ (fit @ y[:window]) * scale
+        tail = _derivative_rows(x[window - half :], order, deriv) @ (fit @ y[n - window :])
+        out[n - half :] = tail * scale
+    return out
+
+
 def savgol(
     timestamps: FloatArray,
     values: FloatArray,
@@ -51,9 +87,7 @@ def savgol(
     order = min(polyorder, wl - 1)
     cols = range(values.shape[1])
     on_grid = np.stack([np.interp(grid, timestamps, values[:, k]) for k in cols], axis=1)
-    from scipy.signal import savgol_filter  # 0.4 s to import: only where a command filters
-
-    out = savgol_filter(on_grid, wl, order, deriv=deriv, delta=step, axis=0, mode="interp")
+    out = savgol_filter(on_grid, wl, order, deriv=deriv, delta=step)
     return np.stack([np.interp(timestamps, grid, out[:, k]) for k in cols], axis=1)
 
 

@@ -1,0 +1,61 @@
+"""What a command imports: `correct` and `--help` leave out the libraries only other commands
+need (issue 15's start-up), checked in a fresh interpreter."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+#: the heavy libraries that the correction never needs
+HEAVY = (
+    "mujoco",
+    "trimesh",
+    "matplotlib",
+    "rosbags",
+    "gmr",
+    "scipy.stats",
+    "scipy.signal",
+    "fcl",
+    "mink",
+)
+
+
+def imported_by(code: str) -> set[str]:
+    """The modules of HEAVY that a fresh interpreter has loaded after running ``code``."""
+    listed = f"print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))"
+    probe = f"{code}\nimport json, sys\n{listed}"
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True
+    ).stdout
+    return set(json.loads(out.strip().splitlines()[-1]))
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "from demo2robot.pipeline import correct_files, write_outputs",
+        "from demo2robot.cli import app",
+    ],
+)
+def test_the_correction_and_the_cli_import_nothing_heavy(code):
+    assert imported_by(code) == set()
+
+
+def test_the_probe_sees_a_heavy_import():
+    # the check can fail: learning a motion model does need gmr
+    assert "gmr" in imported_by("import demo2robot.motion")
+
+
+def test_a_whole_correct_command_imports_nothing_heavy(tmp_path):
+    from demo2robot.example import example_folder
+
+    demo = example_folder()
+    run = (
+        "import sys\nfrom demo2robot.cli import main\n"
+        f"sys.argv = ['demo2robot', 'correct', {str(demo / 'hand.tum')!r}, "
+        f"{str(demo / 'object.tum')!r}, '-o', {str(tmp_path / 'out')!r}]\n"
+        "try:\n    main()\nexcept SystemExit as stop:\n    assert not stop.code, stop.code"
+    )
+    assert imported_by(run) == set()
+    assert (tmp_path / "out").is_dir()
