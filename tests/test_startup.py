@@ -59,3 +59,36 @@ def test_a_whole_correct_command_imports_nothing_heavy(tmp_path):
     )
     assert imported_by(run) == set()
     assert (tmp_path / "out").is_dir()
+
+
+def numba_cache_counts(tmp_path, name):
+    """(cache hits, cache misses) of demo2robot's numba kernels in a fresh process that runs
+    ``demo2robot correct`` on the bundled example; a miss is a compilation."""
+    from demo2robot.example import example_folder
+
+    demo = example_folder()
+    run = (
+        "import json, sys\n"
+        "from numba.core.registry import CPUDispatcher\n"
+        "from demo2robot.cli import main\n"
+        f"sys.argv = ['demo2robot', 'correct', {str(demo / 'hand.tum')!r}, "
+        f"{str(demo / 'object.tum')!r}, '-o', {str(tmp_path / name)!r}]\n"
+        "try:\n    main()\nexcept SystemExit as stop:\n    assert not stop.code, stop.code\n"
+        "hits = misses = 0\n"
+        "for module in [m for n, m in list(sys.modules.items()) if n.startswith('demo2robot')]:\n"
+        "    for kernel in vars(module).values():\n"
+        "        if isinstance(kernel, CPUDispatcher):\n"
+        "            hits += sum(kernel.stats.cache_hits.values())\n"
+        "            misses += sum(kernel.stats.cache_misses.values())\n"
+        "print(json.dumps([hits, misses]))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", run], capture_output=True, text=True, check=True
+    ).stdout
+    return tuple(json.loads(out.strip().splitlines()[-1]))
+
+
+def test_a_second_process_loads_the_numba_kernels_without_compiling(tmp_path):
+    numba_cache_counts(tmp_path, "first")  # compiles what the cache lacks, and stores it
+    hits, misses = numba_cache_counts(tmp_path, "second")
+    assert hits > 0 and misses == 0
