@@ -38,7 +38,7 @@ def savgol_filter(
     n, half = len(y), window // 2
     if window % 2 != 1 or not 0 <= order < window <= n or deriv < 0:
         raise ValueError(f"need an odd window <= {n} samples above order {order}, got {window}")
-    x = np.arange(window, dtype=np.float64)
+    x = np.arange(window, dtype=np.float64) - half  # centred: better conditioned powers
     fit = np.linalg.pinv(np.vander(x, order + 1, increasing=True))  # (order + 1, window)
     scale = delta**-deriv
     out = np.empty_like(y)
