@@ -104,8 +104,10 @@ def test_a_box_region_of_a_box_holds_samples_of_its_surface_inside_only(box, lo_
     lo, hi = lo_hi
     region = box.region(lo, hi)
     area = box_area_in(lo, hi)
-    assert float(region.mesh.area) == pytest.approx(area, abs=1e-12)
-    if area < 1e-10:  # none of the surface, or slivers (those under 1 µm² are dropped)
+    # clipped pieces under 1 µm² each are dropped (slivers where a face touches the box): a few
+    # of them can add up to more than 1 µm², never to 100
+    assert float(region.mesh.area) == pytest.approx(area, abs=1e-10)
+    if area < 1e-10:  # none of the surface, or only such slivers
         assert len(region.points) <= 1
         return
     p = region.points
