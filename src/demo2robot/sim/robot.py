@@ -724,53 +724,28 @@ class ArmRun:
     commands: ArmCommands = field(repr=False)
 
 
-def dwells(
-    times: ArrayLike, closed: ArrayLike, dwell: float
-) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.bool_]]:
-    """A schedule held still for ``dwell`` seconds wherever the gripper closes or opens: at
-    the last stamp before the change, with the new state, later stamps shifted by the dwells
-    before them (the robot stops to grasp and to release).
-
-    Parameters
-    ----------
-    times : array-like, shape (m,)
-        Non-decreasing, s.
-    closed : array-like of bool, shape (m,)
-    dwell : float
-        s.
-
-    Returns
-    -------
-    times : ndarray, shape (k,)
-        The new schedule's times.
-    index : ndarray of int, shape (k,)
-        The stamp each of them holds (the pose or joints to take).
-    closed : ndarray of bool, shape (k,)
-    """
-    t = np.asarray(times, dtype=np.float64)
-    c = np.asarray(closed, dtype=bool)
-    out: list[float] = []
+def insert_dwells(schedule: JointSchedule, dwell: float) -> JointSchedule:
+    """The schedule held still for ``dwell`` seconds wherever the gripper closes or opens (at
+    the last stamp before the change, with the new state), later stamps shifted by the dwells
+    before them: the robot stops to grasp and to release."""
+    t, q, c = schedule.times, schedule.joints, schedule.closed
+    times: list[float] = []
     index: list[int] = []
     states: list[bool] = []
     shift = 0.0
     for i in range(len(t)):
         if i and c[i] != c[i - 1]:
             for extra in (0.0, dwell):
-                out.append(t[i - 1] + shift + extra)
+                times.append(t[i - 1] + shift + extra)
                 index.append(i - 1)
                 states.append(bool(c[i]))
             shift += dwell
-        out.append(t[i] + shift)
+        times.append(t[i] + shift)
         index.append(i)
         states.append(bool(c[i]))
-    return np.asarray(out), np.asarray(index, dtype=np.intp), np.asarray(states)
-
-
-def insert_dwells(schedule: JointSchedule, dwell: float) -> JointSchedule:
-    """The schedule held still for ``dwell`` seconds wherever the gripper closes or opens
-    (:func:`dwells`)."""
-    times, index, states = dwells(schedule.times, schedule.closed, dwell)
-    return JointSchedule(times, schedule.joints[index], states, schedule.interpolation)
+    return JointSchedule(
+        np.asarray(times), q[np.asarray(index)], np.asarray(states), schedule.interpolation
+    )
 
 
 def run_joint_trajectory(
