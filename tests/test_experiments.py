@@ -204,3 +204,14 @@ def test_failure_causes_split_what_the_executions_measured():
         "3 collision, most often arm_link6 on table (2)"
     )
     assert experiments.failure_causes(runs[:1]) == ""
+
+
+def test_the_first_placement_is_the_scene_as_demonstrated_the_others_move_it():
+    options = ExperimentOptions(executions=5)
+    about = np.array([0.6, -0.1, 0.2])
+    where = experiments.placements(options, about)
+    np.testing.assert_array_equal(where[0].as_matrix(), np.eye(4)[None])
+    for p in where[1:]:  # turned about the vertical through ``about``, shifted in the floor
+        moved = p.act(about)[0] - about
+        assert np.abs(moved[:2]).max() <= options.shift + 1e-12 and abs(moved[2]) < 1e-12
+        assert not np.allclose(p.as_matrix(), np.eye(4))

@@ -638,12 +638,10 @@ def run_experiments(
             stand = arm_stand(folders[0], *STANDS[name])
             arm = load_arm(ROBOT, gripper=spec, base_pose=stand)
             task = tasks[name] = _Task(name, geometry, where, physics, folders, model, seen, arm)
-            # Table I's scene: where it was demonstrated, with the world's own physics
+            # Table I's scene: the first execution's, where it was demonstrated (placements()
+            # puts it first), with the world's own physics
             as_demonstrated[name] = dataclasses.replace(
-                task,
-                where=[SE3.identity()],
-                perceived=perceived_poses([start], errors[:1]),
-                physics=[true_physics(geometry)],
+                task, where=where[:1], perceived=seen[:1], physics=[true_physics(geometry)]
             )
             trials[name] = {}
             for way in methods_of(name, opt):
