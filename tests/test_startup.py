@@ -47,33 +47,31 @@ def test_the_probe_sees_a_heavy_import():
     assert "gmr" in imported_by("import demo2robot.motion")
 
 
-def test_a_whole_correct_command_imports_nothing_heavy(tmp_path):
+def run_correct(out):
+    """Python source that runs ``demo2robot correct`` on the bundled example into ``out`` and
+    fails unless it exits 0."""
     from demo2robot.example import example_folder
 
     demo = example_folder()
-    run = (
+    return (
         "import sys\nfrom demo2robot.cli import main\n"
         f"sys.argv = ['demo2robot', 'correct', {str(demo / 'hand.tum')!r}, "
-        f"{str(demo / 'object.tum')!r}, '-o', {str(tmp_path / 'out')!r}]\n"
-        "try:\n    main()\nexcept SystemExit as stop:\n    assert not stop.code, stop.code"
+        f"{str(demo / 'object.tum')!r}, '-o', {str(out)!r}]\n"
+        "try:\n    main()\nexcept SystemExit as stop:\n    assert not stop.code, stop.code\n"
     )
-    assert imported_by(run) == set()
+
+
+def test_a_whole_correct_command_imports_nothing_heavy(tmp_path):
+    assert imported_by(run_correct(tmp_path / "out")) == set()
     assert (tmp_path / "out").is_dir()
 
 
-def numba_cache_counts(tmp_path, name):
+def numba_cache_counts(out):
     """(cache hits, cache misses) of demo2robot's numba kernels in a fresh process that runs
     ``demo2robot correct`` on the bundled example; a miss is a compilation."""
-    from demo2robot.example import example_folder
-
-    demo = example_folder()
-    run = (
-        "import json, sys\n"
+    count = (
+        "import json\n"
         "from numba.core.registry import CPUDispatcher\n"
-        "from demo2robot.cli import main\n"
-        f"sys.argv = ['demo2robot', 'correct', {str(demo / 'hand.tum')!r}, "
-        f"{str(demo / 'object.tum')!r}, '-o', {str(tmp_path / name)!r}]\n"
-        "try:\n    main()\nexcept SystemExit as stop:\n    assert not stop.code, stop.code\n"
         "hits = misses = 0\n"
         "for module in [m for n, m in list(sys.modules.items()) if n.startswith('demo2robot')]:\n"
         "    for kernel in vars(module).values():\n"
@@ -82,13 +80,13 @@ def numba_cache_counts(tmp_path, name):
         "            misses += sum(kernel.stats.cache_misses.values())\n"
         "print(json.dumps([hits, misses]))"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", run], capture_output=True, text=True, check=True
+    stdout = subprocess.run(
+        [sys.executable, "-c", run_correct(out) + count], capture_output=True, text=True, check=True
     ).stdout
-    return tuple(json.loads(out.strip().splitlines()[-1]))
+    return tuple(json.loads(stdout.strip().splitlines()[-1]))
 
 
 def test_a_second_process_loads_the_numba_kernels_without_compiling(tmp_path):
-    numba_cache_counts(tmp_path, "first")  # compiles what the cache lacks, and stores it
-    hits, misses = numba_cache_counts(tmp_path, "second")
+    numba_cache_counts(tmp_path / "first")  # compiles what the cache lacks, and stores it
+    hits, misses = numba_cache_counts(tmp_path / "second")
     assert hits > 0 and misses == 0
