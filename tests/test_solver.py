@@ -381,3 +381,93 @@ def test_threads_and_parts_do_not_change_the_answer(monkeypatch):
     np.testing.assert_allclose(whole.obj.rotation, one.obj.rotation, atol=1e-9)
     with pytest.raises(ValueError, match="threads"):
         SolverOptions(threads=0)
+
+
+def _long_problem(rng, n=200):
+    """``n`` frames with grasp segments and gaps across the kernel's runs of
+    ``kernels.SWEEP_FRAMES`` frames (64) and the solver's parts (set by the tests)."""
+
+    def rand_poses(m, s=0.3):
+        return SE3.exp(rng.normal(scale=s, size=(m, 6)))
+
+    def infos(m):
+        return np.triu(rng.normal(size=(m, 6, 6)) * 0.3 + np.eye(6) * 2.0)
+
+    hand_obs = np.setdiff1d(np.arange(n), np.arange(60, 70))
+    obj_obs = np.setdiff1d(np.arange(n), np.arange(125, 131))
+    segs = [np.arange(55, 75), np.arange(126, 131), np.arange(191, n)]
+    return CorrectionProblem(
+        hand=rand_poses(n),
+        obj=rand_poses(n),
+        grasp=rand_poses(len(segs)),
+        hand_prior=UnaryEdges(hand_obs, rand_poses(len(hand_obs)), infos(len(hand_obs))),
+        object_prior=UnaryEdges(obj_obs, rand_poses(len(obj_obs)), infos(len(obj_obs))),
+        hand_smooth=ChainEdges(rand_poses(n - 1, 0.1), infos(n - 1)),
+        object_smooth=ChainEdges(rand_poses(n - 1, 0.1), infos(n - 1)),
+        grasp_edges=GraspEdges(
+            np.concatenate(segs),
+            np.concatenate([np.full(len(s), i, np.intp) for i, s in enumerate(segs)]),
+            infos(sum(len(s) for s in segs)),
+        ),
+    )
+
+
+def _retracted(state: State, d: np.ndarray) -> State:
+    """``state`` moved by ``d`` in the solver's order of unknowns: per frame [hand, object],
+    then the grasps."""
+    n = len(state.hand)
+    dx, dg = d[: 12 * n].reshape(n, 12), d[12 * n :].reshape(-1, 6)
+    return State(
+        state.hand @ SE3.exp(dx[:, :6]), state.obj @ SE3.exp(dx[:, 6:]), state.grasp @ SE3.exp(dg)
+    )
+
+
+@pytest.mark.parametrize("part_frames", [2048, 50])
+def test_long_normal_matrix_against_directional_derivatives(part_frames, monkeypatch):
+    """``u' A v = (J u) . (J v)`` and ``A``'s gradient ``J' r`` against ``r . (J v)`` on a
+    200-frame graph, ``J v`` by central differences of the numpy residuals along random
+    directions of all unknowns at once: every entry of the normal matrix and the gradient takes
+    part, across the kernel's runs of frames and the solver's parts."""
+    from demo2robot.correct import solver
+
+    monkeypatch.setattr(solver, "PART_FRAMES", part_frames)
+    rng = np.random.default_rng(5)
+    p = _long_problem(rng)
+    n, k = p.n_frames, p.n_grasps
+    state = State(p.hand, p.obj, p.grasp)
+    lin = linearize(p, state)
+    g = p.grasp_edges
+    A, b = _dense_normal_equations(lin, n, k, zip(g.index, g.segment, strict=True))
+    r = _whitened_residuals(p, state)
+    eps = 1e-5
+
+    def jv(v):
+        return (
+            _whitened_residuals(p, _retracted(state, eps * v))
+            - _whitened_residuals(p, _retracted(state, -eps * v))
+        ) / (2 * eps)
+
+    for _ in range(4):
+        u, v = rng.normal(size=(2, len(b)))
+        ju, jvv = jv(u), jv(v)
+        assert u @ A @ v == pytest.approx(ju @ jvv, rel=1e-7)
+        assert v @ A @ v == pytest.approx(jvv @ jvv, rel=1e-7)
+        assert b @ v == pytest.approx(r @ jvv, rel=1e-7)
+
+
+def test_a_reused_band_is_overwritten_everywhere(monkeypatch):
+    """The kernel zeroes the band's rows itself as it reaches them: a reused band full of NaN
+    gives the normal matrix of a fresh one, to the bit, with parts and runs of frames."""
+    from demo2robot.correct import kernels, solver
+
+    monkeypatch.setattr(solver, "PART_FRAMES", 50)
+    p = _long_problem(np.random.default_rng(6))
+    edges = solver._prepare(p)
+    V = solver._Vertices.of(State(p.hand, p.obj, p.grasp))
+    fresh = solver._accumulate(edges, V, kernels.NORMAL)
+    assert fresh.band is not None
+    garbage = np.full_like(fresh.band, np.nan)
+    reused = solver._accumulate(edges, V, kernels.NORMAL, None, garbage)
+    assert reused.band is garbage
+    np.testing.assert_array_equal(reused.band, fresh.band)
+    np.testing.assert_array_equal(reused.bx, fresh.bx)

@@ -33,6 +33,10 @@ SERIES_ANGLE = 0.3
 #: what :func:`accumulate` computes
 COST, GRADIENT, NORMAL = 0, 1, 2
 
+#: :func:`accumulate` takes the edges in runs of this many frames, kind by kind: the band's rows
+#: of a run (about 110 kB) stay in cache between the kinds
+SWEEP_FRAMES = 64
+
 
 @njit(cache=True)
 def coefficients(theta: float) -> tuple[float, float, float, float, float]:
@@ -303,18 +307,29 @@ def accumulate(
     band,
     B,
     C,
+    lo,
+    hi,
 ):
     """Cost of all edges at vertices ``(XR, Xt)`` (2n) and grasps ``(GR, Gt)`` (k).
 
     With ``mode >= GRADIENT`` adds the gradient into ``grad`` (n, 12) and ``grad_g`` (k, 6);
     with ``mode == NORMAL`` also ``J' J`` into ``band`` (frame block), ``B`` (mg, 12, 6; the
-    frame-grasp block of each ternary edge) and ``C`` (k, 6, 6). Those must be zero on entry.
+    frame-grasp block of each ternary edge) and ``C`` (k, 6, 6). ``grad``, ``grad_g``, ``B``
+    and ``C`` must be zero on entry; the band's rows of the frames ``[lo, hi)`` are zeroed here,
+    just before their first use, and the rest must be zero or hold earlier sums to add to.
 
-    Edges (``R, t`` are the measurements' inverses ``Z^-1``):
+    Edges (``R, t`` are the measurements' inverses ``Z^-1``), each kind sorted by its (first)
+    frame:
 
     * unary ``Log(Z^-1 X_v)`` at ``u_vertex``;
     * binary ``Log(Z^-1 X_v^-1 X_{v+1})`` from ``b_vertex``;
     * ternary ``Log(G_s^-1 O_f^-1 H_f)`` for ``g_frame`` ``f`` and ``g_segment`` ``s``.
+
+    They are taken in runs of ``SWEEP_FRAMES`` frames (the run's unary edges, its binary edges,
+    its ternary edges), so that the band's rows of a run are written while they are in cache.
+    Every entry of the band and the gradient receives its terms in the order of the kinds above
+    but for its first two, which commute: the sums are those of a pass over all unary edges,
+    then all binary, then all ternary.
 
     Every error ``e = Log(E)`` has the derivative ``Jr^-1(e)`` with respect to a right
     perturbation of its error pose ``E``; the vertices' follow by the adjoint: unary ``X``:
@@ -330,53 +345,70 @@ def accumulate(
     e, r, g = np.empty(6), np.empty(6), np.empty(6)
     J, Jinv = np.empty((6, 6)), np.empty((6, 6))
     Jm, JG = np.empty((6, 6)), np.empty((6, 6))
+    normal = mode == NORMAL
     cost = 0.0
-    for q in range(u_vertex.shape[0]):
-        v = u_vertex[q]
-        _compose(u_R, u_t, q, XR, Xt, v, ER, Et, 0)
-        cost += _edge(ER, Et, u_L, q, mode, e, r, J, g, Jinv)
-        if mode == COST:
-            continue
-        row = 12 * (v - n) + 6 if v >= n else 12 * v
-        for i in range(6):
-            gflat[row + i] += g[i]
-        if mode == NORMAL:
-            _add_atb(band, row, row, J, J)
-    for q in range(b_vertex.shape[0]):
-        v = b_vertex[q]
-        _between(XR, Xt, v, XR, Xt, v + 1, TR, Tt)
-        _compose(b_R, b_t, q, TR, Tt, 0, ER, Et, 0)
-        cost += _edge(ER, Et, b_L, q, mode, e, r, J, g, Jinv)
-        if mode == COST:
-            continue
-        ri = 12 * (v - n) + 6 if v >= n else 12 * v
-        rj = ri + 12
-        for i in range(6):
-            gflat[rj + i] += g[i]
-        _minus(J, TR, Tt, 0, g, mode, Jm, gflat, ri)
-        if mode == NORMAL:
-            _add_atb(band, ri, ri, Jm, Jm)
-            _add_atb(band, rj, rj, J, J)
-            _add_atb(band, rj, ri, J, Jm)
-    for q in range(g_frame.shape[0]):
-        f, s = g_frame[q], g_segment[q]
-        _between(XR, Xt, n + f, XR, Xt, f, TR, Tt)  # O^-1 H
-        _between(GR, Gt, s, TR, Tt, 0, ER, Et)
-        cost += _edge(ER, Et, g_L, q, mode, e, r, J, g, Jinv)
-        if mode == COST:
-            continue
-        rh, ro = 12 * f, 12 * f + 6
-        for i in range(6):
-            gflat[rh + i] += g[i]
-        _minus(J, TR, Tt, 0, g, mode, Jm, gflat, ro)  # O: -J Ad((O^-1 H)^-1)
-        _minus(J, ER, Et, 0, g, mode, JG, gg, 6 * s)  # G: -J Ad(E^-1)
-        if mode == NORMAL:
-            _add_atb(band, rh, rh, J, J)
-            _add_atb(band, ro, ro, Jm, Jm)
-            _add_atb(band, ro, rh, Jm, J)
-            _add_atb_dense(B, q, 0, J, JG)
-            _add_atb_dense(B, q, 6, Jm, JG)
-            _add_atb_dense(C, s, 0, JG, JG)
+    qu = qb = qg = 0
+    nu, nb, ng = u_vertex.shape[0], b_vertex.shape[0], g_frame.shape[0]
+    zeroed = lo  # the band's rows of the frames [lo, zeroed) are zero
+    while qu < nu or qb < nb or qg < ng:
+        # the frames [f, end) from the next one with an edge
+        f = n
+        if qu < nu:
+            f = min(f, u_vertex[qu] - n if u_vertex[qu] >= n else u_vertex[qu])
+        if qb < nb:
+            f = min(f, b_vertex[qb] - n if b_vertex[qb] >= n else b_vertex[qb])
+        if qg < ng:
+            f = min(f, g_frame[qg])
+        end = f + SWEEP_FRAMES
+        if normal and zeroed < min(end + 1, hi):  # their rows and the next frame's
+            band[12 * zeroed : 12 * min(end + 1, hi)] = 0.0
+            zeroed = min(end + 1, hi)
+        while qu < nu and (u_vertex[qu] - n if u_vertex[qu] >= n else u_vertex[qu]) < end:
+            v = u_vertex[qu]
+            _compose(u_R, u_t, qu, XR, Xt, v, ER, Et, 0)
+            cost += _edge(ER, Et, u_L, qu, mode, e, r, J, g, Jinv)
+            if mode != COST:
+                row = 12 * (v - n) + 6 if v >= n else 12 * v
+                for i in range(6):
+                    gflat[row + i] += g[i]
+                if normal:
+                    _add_atb(band, row, row, J, J)
+            qu += 1
+        while qb < nb and (b_vertex[qb] - n if b_vertex[qb] >= n else b_vertex[qb]) < end:
+            v = b_vertex[qb]
+            _between(XR, Xt, v, XR, Xt, v + 1, TR, Tt)
+            _compose(b_R, b_t, qb, TR, Tt, 0, ER, Et, 0)
+            cost += _edge(ER, Et, b_L, qb, mode, e, r, J, g, Jinv)
+            if mode != COST:
+                ri = 12 * (v - n) + 6 if v >= n else 12 * v
+                rj = ri + 12
+                for i in range(6):
+                    gflat[rj + i] += g[i]
+                _minus(J, TR, Tt, 0, g, mode, Jm, gflat, ri)
+                if normal:
+                    _add_atb(band, ri, ri, Jm, Jm)
+                    _add_atb(band, rj, rj, J, J)
+                    _add_atb(band, rj, ri, J, Jm)
+            qb += 1
+        while qg < ng and g_frame[qg] < end:
+            f, s = g_frame[qg], g_segment[qg]
+            _between(XR, Xt, n + f, XR, Xt, f, TR, Tt)  # O^-1 H
+            _between(GR, Gt, s, TR, Tt, 0, ER, Et)
+            cost += _edge(ER, Et, g_L, qg, mode, e, r, J, g, Jinv)
+            if mode != COST:
+                rh, ro = 12 * f, 12 * f + 6
+                for i in range(6):
+                    gflat[rh + i] += g[i]
+                _minus(J, TR, Tt, 0, g, mode, Jm, gflat, ro)  # O: -J Ad((O^-1 H)^-1)
+                _minus(J, ER, Et, 0, g, mode, JG, gg, 6 * s)  # G: -J Ad(E^-1)
+                if normal:
+                    _add_atb(band, rh, rh, J, J)
+                    _add_atb(band, ro, ro, Jm, Jm)
+                    _add_atb(band, ro, rh, Jm, J)
+                    _add_atb_dense(B, qg, 0, J, JG)
+                    _add_atb_dense(B, qg, 6, Jm, JG)
+                    _add_atb_dense(C, s, 0, JG, JG)
+            qg += 1
     return cost
 
 
@@ -404,18 +436,27 @@ def retract(R, t, delta, R_out, t_out) -> None:
 
 
 @njit(cache=True)
-def band_cholesky(band) -> int:
-    """Cholesky factor ``A = L L'`` in place, ``A`` symmetric banded in :func:`accumulate`'s
-    storage ``band[j, d] = A[j + d, j]`` (N, kd + 1), which then holds ``L`` the same way.
+def band_cholesky(band, lam=0.0, floor=0.0) -> int:
+    """Cholesky factor ``A + lam diag(max(A, floor)) = L L'`` in place, ``A`` symmetric banded
+    in :func:`accumulate`'s storage ``band[j, d] = A[j + d, j]`` (N, kd + 1), which then holds
+    ``L`` the same way.
 
     Column by column (LAPACK's unblocked ``dpbtf2``, on rows instead of columns): the pivot's
     square root, the column below it divided by it, and the rank-one update of the trailing
-    ``kd x kd`` window. Returns 0, or ``j + 1`` if the leading minor of order ``j + 1`` is not
-    positive definite (then the factor is incomplete).
+    ``kd x kd`` window. The damping (Marquardt's scaling of the diagonal, floored) is added to
+    each diagonal entry as it enters the window, before its first update. Returns 0, or
+    ``j + 1`` if the leading minor of order ``j + 1`` is not positive definite (then the factor
+    is incomplete).
     """
     N, kd = band.shape[0], band.shape[1] - 1
     col = np.empty(kd + 1)  # the column below the pivot, apart from the band it updates
+    for r in range(min(kd, N)):
+        x = band[r, 0]
+        band[r, 0] = x + lam * (x if x > floor else floor)
     for j in range(N):
+        if j + kd < N:
+            x = band[j + kd, 0]
+            band[j + kd, 0] = x + lam * (x if x > floor else floor)
         pivot = band[j, 0]
         if not pivot > 0.0:  # also NaN
             return j + 1
@@ -448,13 +489,24 @@ def band_forward(L, b, out, tolerance) -> int:
     N, m, c = out.shape[0], b.shape[0], b.shape[1]
     peak = 0.0
     quiet = 0  # consecutive rows below tolerance * peak
+    acc = np.empty(c)  # row i of the right-hand side, minus the terms of the rows solved
     for i in range(N):
+        # the farthest row first: only the last term waits for the row just solved
+        if c == 1:  # in a register
+            a = b[i, 0] if i < m else 0.0
+            for d in range(min(kd, i), 0, -1):
+                a -= L[i - d, d] * out[i - d, 0]
+            acc[0] = a
+        else:  # the columns side by side
+            for col in range(c):
+                acc[col] = b[i, col] if i < m else 0.0
+            for d in range(min(kd, i), 0, -1):
+                x = L[i - d, d]
+                for col in range(c):
+                    acc[col] -= x * out[i - d, col]
         row_max = 0.0
         for col in range(c):
-            acc = b[i, col] if i < m else 0.0
-            for d in range(1, min(kd, i) + 1):
-                acc -= L[i - d, d] * out[i - d, col]
-            y = acc / L[i, 0]
+            y = acc[col] / L[i, 0]
             out[i, col] = y
             row_max = max(row_max, abs(y))
         peak = max(peak, row_max)
@@ -472,6 +524,6 @@ def band_backward(L, y) -> None:
     N = y.shape[0]
     for j in range(N - 1, -1, -1):
         acc = y[j]
-        for d in range(1, min(kd, N - 1 - j) + 1):
+        for d in range(min(kd, N - 1 - j), 0, -1):  # the farthest first, as band_forward
             acc -= L[j, d] * y[j + d]
         y[j] = acc / L[j, 0]

@@ -36,6 +36,7 @@ from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from demo2robot.correct import kernels
 from demo2robot.correct.problem import (
@@ -197,6 +198,8 @@ class _Part:
     accumulated after all parts.
     """
 
+    lo: int
+    hi: int
     unary: slice
     binary: slice
     ternary: slice
@@ -219,6 +222,8 @@ def _parts(
         last = hi == n
         out.append(
             _Part(
+                lo=lo,
+                hi=hi,
                 unary=slice(at(u_frame, lo), at(u_frame, hi)),
                 binary=slice(at(b_frame, lo), at(b_frame, hi if last else hi - 1)),
                 ternary=slice(at(g_frame, lo), at(g_frame, hi)),
@@ -352,23 +357,20 @@ def _accumulate(
     on ``pool``'s threads when given: the parts write into disjoint rows of the gradient and
     the band, each into its own grasp blocks (summed after); the binary edges between parts
     follow. ``reuse``: a band that is not needed any more, to hold the new one (its memory is
-    touched already, and two bands of a long demonstration are hundreds of MB)."""
+    touched already, and two bands of a long demonstration are hundreds of MB). The kernel
+    zeroes each part's rows of the band as it reaches them."""
     n, k, mg = edges.n, edges.k, len(edges.g_frame)
     normal = mode == kernels.NORMAL
     bx = _zeros((n, _BLOCK))
     shape = (n * _BLOCK, BANDWIDTH + 1) if normal else (0, BANDWIDTH + 1)
-    if reuse is not None and normal and reuse.shape == shape:
-        band = reuse
-        band.fill(0.0)
-    else:
-        band = _zeros(shape)
+    band = reuse if reuse is not None and normal and reuse.shape == shape else np.empty(shape)
     B = _zeros((mg if normal else 0, _BLOCK, 6))
     parts = edges.parts
     bg = _zeros((len(parts), k, 6))
     C = _zeros((len(parts), k if normal else 0, 6, 6))
     empty = slice(0, 0)
 
-    def run(p: int, unary: slice, binary: slice, ternary: slice) -> float:
+    def run(p: int, unary: slice, binary: slice, ternary: slice, lo: int, hi: int) -> float:
         return float(
             kernels.accumulate(
                 V.XR,
@@ -392,15 +394,17 @@ def _accumulate(
                 band,
                 B[ternary] if normal else B,
                 C[p],
+                lo,
+                hi,
             )
         )
 
-    jobs = [(p, q.unary, q.binary, q.ternary) for p, q in enumerate(parts)]
+    jobs = [(p, q.unary, q.binary, q.ternary, q.lo, q.hi) for p, q in enumerate(parts)]
     if pool is None or len(jobs) == 1:
         costs = [run(*job) for job in jobs]
     else:
         costs = list(pool.map(lambda job: run(*job), jobs))
-    costs += [run(0, empty, q.boundary, empty) for q in parts[:-1]]
+    costs += [run(0, empty, q.boundary, empty, 0, 0) for q in parts[:-1]]
     cost = math.fsum(costs)
     if normal:
         return _Linearization(cost, bx, bg.sum(axis=0), band, B, C.sum(axis=0))
@@ -507,8 +511,7 @@ def _factorize(
     L = lin.band if consume else lin.band.copy()
     if consume:
         lin.band = None
-    L[:, 0] += lam * np.maximum(L[:, 0], min_diagonal)
-    info = kernels.band_cholesky(L)
+    info = kernels.band_cholesky(L, lam, min_diagonal)
     if info != 0:
         raise np.linalg.LinAlgError(f"normal equations not positive definite (row {info})")
     if k == 0:
@@ -647,7 +650,10 @@ def solve(
     """
     opt = options or SolverOptions()
     compile_kernels()
-    with _threads(opt.threads) as pool:
+    # numpy's few products here are small; OpenBLAS's threads would spin after each, taking
+    # the CPUs from the solver's own threads (measured: 0.36-0.43 s instead of 0.29 s at 10 000
+    # frames on 2 cores, with twice the CPU time)
+    with _threads(opt.threads) as pool, threadpool_limits(limits=1, user_api="blas"):
         return _solve(problem, opt, reweight, pool)
 
 
