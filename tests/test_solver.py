@@ -284,10 +284,22 @@ def test_normal_matrix_is_gauss_newton_of_the_finite_difference_jacobian(part_fr
     np.testing.assert_allclose(b, J.T @ r, atol=1e-7 * np.abs(J.T @ r).max())
 
 
+def _split(monkeypatch, split: bool, p: CorrectionProblem) -> None:
+    """Cut ``p``'s chain at a separator frame (as the solver does from ``SPLIT_FRAMES`` frames
+    on) or not, and check that it is."""
+    from demo2robot.correct import solver
+
+    if split:
+        monkeypatch.setattr(solver, "SPLIT_FRAMES", 2)
+    assert (solver._separator(solver._prepare(p)) is not None) == split
+
+
+@pytest.mark.parametrize("split", [False, True])
 @pytest.mark.parametrize("gap, relabel", [(False, False), (True, False), (False, True)])
-def test_banded_schur_solve_matches_a_dense_solve(gap, relabel):
+def test_banded_schur_solve_matches_a_dense_solve(gap, relabel, split, monkeypatch):
     """Long chains (the Schur columns' tails are followed and cut; the last two grasps'
-    overlap) against numpy's dense solve; also with the grasps numbered out of time order."""
+    overlap) against numpy's dense solve; also with the grasps numbered out of time order, and
+    cut at a separator frame (frame 200, in the gap: the sides' columns reach it)."""
     from demo2robot.correct.solver import _prepare, solve_normal_equations
 
     rng = np.random.default_rng(11)
@@ -315,6 +327,7 @@ def test_banded_schur_solve_matches_a_dense_solve(gap, relabel):
         object_smooth=ChainEdges(SE3.exp(rng.normal(scale=0.05, size=(n - 1, 6))), eye(n - 1, 5.0)),
         grasp_edges=GraspEdges(gidx, gseg, eye(len(gidx), 3.0)),
     )
+    _split(monkeypatch, split, p)
     lin = linearize(p, State(p.hand, p.obj, p.grasp))
     A, b = _dense_normal_equations(lin, n, 3, zip(gidx, gseg, strict=True))
     lam = 1e-3
@@ -325,8 +338,10 @@ def test_banded_schur_solve_matches_a_dense_solve(gap, relabel):
     np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-11 * np.abs(expected).max())
 
 
-def test_schur_tail_reaching_the_end_of_the_chain():
-    """Weak priors and stiff chains: the Schur column's tail does not decay before the end."""
+@pytest.mark.parametrize("split", [False, True])
+def test_schur_tail_reaching_the_end_of_the_chain(split, monkeypatch):
+    """Weak priors and stiff chains: the Schur column's tail does not decay before the end (of
+    the chain, or of the upper side of a separator frame, coupling the grasp to it)."""
     from demo2robot.correct.solver import _prepare, solve_normal_equations
 
     rng = np.random.default_rng(5)
@@ -352,6 +367,7 @@ def test_schur_tail_reaching_the_end_of_the_chain():
         ),
         grasp_edges=GraspEdges(seg, np.zeros(len(seg), np.intp), eye(len(seg), 3.0)),
     )
+    _split(monkeypatch, split, p)
     lin = linearize(p, State(p.hand, p.obj, p.grasp))
     A, b = _dense_normal_equations(lin, n, 1, zip(seg, np.zeros(len(seg), int), strict=True))
     expected = np.linalg.solve(A, -b)
@@ -362,13 +378,15 @@ def test_schur_tail_reaching_the_end_of_the_chain():
 
 
 def test_threads_and_parts_do_not_change_the_answer(monkeypatch):
-    """The parts are the same on any machine, and the threads only run them: one thread and
-    three give bit-identical optima; parts of 5 frames agree with one part to rounding."""
+    """The parts and the separator are the same on any machine, and the threads only run them:
+    one thread and three give bit-identical optima; parts of 5 frames and a cut chain agree with
+    one part and one factor to rounding."""
     from demo2robot.correct import solver
 
     rng = np.random.default_rng(3)
     p = random_problem(rng, n=40)
     monkeypatch.setattr(solver, "PART_FRAMES", 5)
+    _split(monkeypatch, True, p)  # and the sides are factored side by side
     one, s1 = solve(p, SolverOptions(threads=1))
     three, s3 = solve(p, SolverOptions(threads=3))
     for a, b in ((one.hand, three.hand), (one.obj, three.obj), (one.grasp, three.grasp)):
@@ -376,6 +394,7 @@ def test_threads_and_parts_do_not_change_the_answer(monkeypatch):
         np.testing.assert_array_equal(a.translation, b.translation)
     assert s1.costs == s3.costs
     monkeypatch.setattr(solver, "PART_FRAMES", 2048)
+    monkeypatch.setattr(solver, "SPLIT_FRAMES", 4096)
     whole, _ = solve(p, SolverOptions(threads=1))
     np.testing.assert_allclose(whole.hand.translation, one.hand.translation, atol=1e-9)
     np.testing.assert_allclose(whole.obj.rotation, one.obj.rotation, atol=1e-9)

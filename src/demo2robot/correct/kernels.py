@@ -435,7 +435,21 @@ def retract(R, t, delta, R_out, t_out) -> None:
         _compose(R, t, q, E, v, 0, R_out, t_out, q)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
+def band_reverse(band) -> None:
+    """The band of the matrix with its rows and columns in reverse order, in place: with
+    ``N`` rows, ``band[j, d] = A[j + d, j]`` becomes ``A[N - 1 - j - d, N - 1 - j]``, i.e.
+    ``band[N - 1 - j - d, d]``; each column ``d`` of the storage reversed over its first
+    ``N - d`` rows (the rest lie past the matrix's end)."""
+    N, width = band.shape
+    for j in range(N // 2 + 1):
+        for d in range(width):
+            k = N - 1 - d - j
+            if j < k:
+                band[j, d], band[k, d] = band[k, d], band[j, d]
+
+
+@njit(cache=True, nogil=True)
 def band_cholesky(band, lam=0.0, floor=0.0) -> int:
     """Cholesky factor ``A + lam diag(max(A, floor)) = L L'`` in place, ``A`` symmetric banded
     in :func:`accumulate`'s storage ``band[j, d] = A[j + d, j]`` (N, kd + 1), which then holds
@@ -474,7 +488,7 @@ def band_cholesky(band, lam=0.0, floor=0.0) -> int:
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def band_forward(L, b, out, tolerance) -> int:
     """Forward substitution ``L y = b`` with ``L`` lower banded as :func:`band_cholesky` leaves
     it (``L[j, d]`` is the matrix's ``L[j + d, j]``), for ``b`` (m, c) the first rows of a
@@ -517,7 +531,7 @@ def band_forward(L, b, out, tolerance) -> int:
     return N
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def band_backward(L, y) -> None:
     """Back substitution ``L' x = y`` in place, ``L`` as in :func:`band_forward`, ``y`` (N,)."""
     kd = L.shape[1] - 1

@@ -12,6 +12,11 @@ with ``A`` factored by a banded Cholesky (:func:`kernels.band_cholesky`). Grasp 
 couples only to its segment's frames, so its columns of ``L^-1 B`` are zero above the segment
 and decay below it: they are followed only as far as they are non-zero.
 
+A long chain is cut at a separator frame outside every segment: the frames above it and below
+it are then independent given the separator, and each side is factored (the lower one in
+reverse order) and solved on its own thread; the separator's hand and object join the grasps
+in the Schur complement.
+
 Levenberg–Marquardt damping (Marquardt's scaling of the diagonal) is added to the whole system
 before the elimination. Residuals, the exact Jacobians, the gradient and the Gauss–Newton
 blocks come from one compiled pass over the edges (:mod:`demo2robot.correct.kernels`). After
@@ -29,7 +34,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -51,6 +56,8 @@ log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 G = TypeVar("G", bound=np.generic)
+Item = TypeVar("Item")
+Result = TypeVar("Result")
 
 #: sub-diagonals of the frame block of the normal equations (see module docstring)
 BANDWIDTH = 17
@@ -426,8 +433,24 @@ def _per_vertex(x: FloatArray) -> FloatArray:
     return np.concatenate([x[:, :6], x[:, 6:]])
 
 
+def _map(
+    pool: Executor | None, fn: Callable[[Item], Result], items: Iterable[Item]
+) -> list[Result]:
+    """``[fn(x) for x in items]``, on ``pool``'s threads where there is one and more than one
+    item."""
+    items = list(items)
+    if pool is None or len(items) < 2:
+        return [fn(x) for x in items]
+    return list(pool.map(fn, items))
+
+
 #: a Schur column's tail is dropped once its last rows fall below this fraction of its peak
 _TAIL_TOLERANCE = 1e-17
+
+#: from this many frames on, the frames are cut at a separator frame near the middle and the
+#: two sides factored and solved side by side (:class:`_Side`); like the parts, the cut
+#: depends on the problem only, so the answer does not depend on the threads
+SPLIT_FRAMES = 4096
 
 
 def _forward_local(L: FloatArray, rhs: FloatArray, r0: int) -> FloatArray:
@@ -445,42 +468,122 @@ def _forward_local(L: FloatArray, rhs: FloatArray, r0: int) -> FloatArray:
 
 
 @dataclass(eq=False)
-class _Factor:
-    """The damped normal matrix, factored: banded Cholesky of ``A`` and the Schur complement.
+class _Side:
+    """The banded Cholesky factor of a run of frame unknowns, rows ``[lo, hi)``: all of them, or
+    one side of the separator. The side below it is factored in reverse order (its last row
+    first), so that its coupling to the separator, like the top side's, sits in its last rows
+    and does not spread through the factor.
 
-    With ``A = L L'`` and ``W = L^-1 B``: ``S = C - W'W``; for a gradient ``(a, c)`` the step
-    is ``g = S^-1 (-c - W' w)`` with ``w = -L^-1 a``, and ``x = L^-T (w - W g)``. ``S`` is
-    stored as a band too, its grasps in the order of ``order`` (see :func:`_schur`).
+    ``L`` (hi - lo, 18) is the factor's band, a view of the normal matrix's band (factored in
+    place); ``pieces`` the columns of ``L^-1 B`` of the Schur blocks this side couples to, as
+    ``(block, first row in the side's order, rows)``.
+    """
+
+    lo: int
+    hi: int
+    reverse: bool
+    L: FloatArray
+    pieces: list[tuple[int, int, FloatArray]] = field(default_factory=list)
+
+    def rows(self, b: FloatArray) -> FloatArray:
+        """Rows ``[lo, hi)`` of ``b`` (frame unknowns, flat) in the side's order."""
+        part = b[self.lo : self.hi]
+        return np.ascontiguousarray(part[::-1] if self.reverse else part)
+
+    def local(self, rows: FloatArray, r0: int) -> tuple[int, FloatArray]:
+        """Rows of a right-hand side given from frame unknown ``r0`` on, in the side's order:
+        ``(first row, rows)``."""
+        if not self.reverse:
+            return r0 - self.lo, rows
+        return self.hi - r0 - len(rows), rows[::-1]
+
+    def forward(self, b: FloatArray) -> FloatArray:
+        """``w = L^-1 b`` for the side's rows of ``b``."""
+        w = np.empty((self.L.shape[0], 1))
+        kernels.band_forward(self.L, self.rows(b).reshape(-1, 1), w, 0.0)
+        return w[:, 0]
+
+    def backward(self, w: FloatArray, out: FloatArray) -> None:
+        """``x = L^-T w`` into the side's rows of ``out`` (in the unknowns' order)."""
+        kernels.band_backward(self.L, w)
+        out[self.lo : self.hi] = w[::-1] if self.reverse else w
+
+
+def _separator(edges: _Edges) -> int | None:
+    """The frame that cuts the chain into two sides, or None for one: the frame without a
+    ternary edge nearest the middle, within its middle half (at such a frame the hand and the
+    object are not coupled, so its two 6-blocks are eliminated like grasps)."""
+    n = edges.n
+    if n < SPLIT_FRAMES:
+        return None
+    # frames inside a grasp's segment (its first to its last ternary edge) are not free
+    inside = np.zeros(n + 1, np.intp)
+    for s in range(edges.k):
+        frames = edges.g_frame[edges.g_segment == s]
+        inside[frames.min()] += 1
+        inside[frames.max() + 1] -= 1
+    free = np.cumsum(inside[:n]) == 0
+    candidates = np.flatnonzero(free[n // 4 : n - n // 4]) + n // 4
+    if len(candidates) == 0:
+        return None
+    return int(candidates[np.argmin(np.abs(candidates - n // 2))])
+
+
+@dataclass(eq=False)
+class _Factor:
+    """The damped normal matrix, factored: banded Cholesky factors of the frame unknowns (one,
+    or the two sides of a separator frame) and the Schur complement of the rest.
+
+    The Schur blocks (6 unknowns each) are the grasps and, with a separator, its hand and its
+    object; block ``p`` is grasp ``grasp[p]`` or, where that is -1, the frame unknowns from
+    row ``row[p]``. With ``A = L L'`` per side and ``W = L^-1 B``: ``S = C - W'W``; for a
+    gradient ``(a, c)`` the blocks' step is ``g = S^-1 (-c - W' w)`` with ``w = -L^-1 a``, and
+    ``x = L^-T (w - W g)``. ``S`` is stored as a band, the blocks in the order of their
+    position along the chain (see :func:`_schur`).
     """
 
     n: int
-    L: FloatArray  # (12 n, 18) the band of L, as the band of A
-    starts: list[int]  # first row of each grasp's columns of W
-    W: list[FloatArray]  # (rows, 6) each
-    S_factor: FloatArray | None  # (6 k, kd + 1) the band of the Cholesky factor of S
-    order: NDArray[np.intp] | None = None  # the grasp in each block row of S
+    band: FloatArray  # (12 n, 18) the band the sides were factored in
+    sides: list[_Side]
+    grasp: NDArray[np.intp]  # (blocks,)
+    row: NDArray[np.intp]  # (blocks,)
+    S_factor: FloatArray | None  # (6 blocks, kd + 1) the band of the Cholesky factor of S
+    pool: Executor | None = None
+
+    def _each(self, fn: Callable[[int], Result]) -> list[Result]:
+        """``fn`` of each side's index, the sides side by side on the pool's threads."""
+        return _map(self.pool, fn, range(len(self.sides)))
 
     def solve(self, bx: FloatArray, bg: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The step ``-(J'J + damping)^-1 (bx, bg)``: dx (n, 12), dg (k, 6)."""
-        w = np.empty((self.L.shape[0], 1))
-        kernels.band_forward(self.L, -bx.reshape(-1, 1), w, 0.0)
-        w = w[:, 0]
-        k = len(self.W)
-        if k == 0 or self.S_factor is None:
-            kernels.band_backward(self.L, w)
-            return w.reshape(self.n, _BLOCK), np.zeros((0, 6))
-        rhs_g = -bg.copy()
-        for s, (r0, Ws) in enumerate(zip(self.starts, self.W, strict=True)):
-            rhs_g[s] -= Ws.T @ w[r0 : r0 + len(Ws)]
-        y = np.empty((6 * k, 1))
-        kernels.band_forward(self.S_factor, rhs_g[self.order].reshape(-1, 1), y, 0.0)
+        a = -bx.reshape(-1)
+        ws = self._each(lambda i: self.sides[i].forward(a))
+        x = np.empty(self.n * _BLOCK)
+        if self.S_factor is None:
+            self._each(lambda i: self.sides[i].backward(ws[i], x))
+            return x.reshape(self.n, _BLOCK), np.zeros((0, 6))
+        rhs = np.empty((len(self.grasp), 6))
+        is_grasp = self.grasp >= 0
+        rhs[is_grasp] = -bg[self.grasp[is_grasp]]
+        separator = np.flatnonzero(~is_grasp).tolist()
+        for p in separator:
+            rhs[p] = a[self.row[p] : self.row[p] + 6]
+        for side, w in zip(self.sides, ws, strict=True):
+            for p, r0, Wp in side.pieces:
+                rhs[p] -= Wp.T @ w[r0 : r0 + len(Wp)]
+        y = np.empty((rhs.size, 1))
+        kernels.band_forward(self.S_factor, rhs.reshape(-1, 1), y, 0.0)
         kernels.band_backward(self.S_factor, y[:, 0])
-        dg = np.empty(6 * k)
-        dg.reshape(k, 6)[self.order] = y.reshape(k, 6)
-        for s, (r0, Ws) in enumerate(zip(self.starts, self.W, strict=True)):
-            w[r0 : r0 + len(Ws)] -= Ws @ dg[6 * s : 6 * s + 6]
-        kernels.band_backward(self.L, w)
-        return w.reshape(self.n, _BLOCK), dg.reshape(k, 6)
+        g = y.reshape(-1, 6)
+        for side, w in zip(self.sides, ws, strict=True):
+            for p, r0, Wp in side.pieces:
+                w[r0 : r0 + len(Wp)] -= Wp @ g[p]
+        self._each(lambda i: self.sides[i].backward(ws[i], x))
+        for p in separator:
+            x[self.row[p] : self.row[p] + 6] = g[p]
+        dg = np.empty((len(bg), 6))
+        dg[self.grasp[is_grasp]] = g[is_grasp]
+        return x.reshape(self.n, _BLOCK), dg
 
 
 def _factorize(
@@ -489,15 +592,18 @@ def _factorize(
     lam: float,
     min_diagonal: float,
     consume: bool = False,
+    pool: Executor | None = None,
 ) -> _Factor:
     """Factor ``J'J + lam diag(J'J)`` (Marquardt's damping, floored at ``min_diagonal``).
 
     With ``consume`` the band of ``lin`` is factored in place (saving a copy of 18 x 12 n
-    values) and dropped from ``lin``.
+    values) and dropped from ``lin``. Long chains are cut at a separator frame
+    (:func:`_separator`); its two sides are factored on ``pool``'s threads.
 
     Grasp ``s``'s columns of ``B`` are zero outside its segment, so its columns of ``W`` are
     zero above the segment and decay below it (:func:`_forward_local`): the elimination costs
-    O(n) plus a decay length per grasp, however many grasps there are.
+    O(n) plus a decay length per grasp, however many grasps there are. The separator's columns
+    sit in the last rows of each side.
 
     Raises
     ------
@@ -507,32 +613,77 @@ def _factorize(
     n, k = edges.n, edges.k
     if lin.band is None or lin.B is None or lin.C is None:
         raise ValueError("the linearization has no normal matrix")
-    B, C = lin.B, lin.C
-    L = lin.band if consume else lin.band.copy()
+    B = lin.B
+    band = lin.band if consume else lin.band.copy()
     if consume:
         lin.band = None
-    info = kernels.band_cholesky(L, lam, min_diagonal)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"normal equations not positive definite (row {info})")
-    if k == 0:
-        return _Factor(n, L, [], [], None)
+    N = n * _BLOCK
+    cut = _separator(edges)
+    grasps = [(int(edges.g_first[s]), s) for s in range(k)]  # (first frame, grasp)
+    if cut is None:
+        sides = [_Side(0, N, False, band)]
+        C = lin.C
+        blocks = [(first * _BLOCK, s, -1) for first, s in grasps]  # (position, grasp, row)
+    else:
+        r = cut * _BLOCK
+        # the separator's rows of A: its diagonal blocks and its couplings to the rows above
+        # (in the rows above, as band[j, d] = A[j + d, j]) and below (in its own rows)
+        up = np.zeros((BANDWIDTH, _BLOCK))
+        for j in range(r - BANDWIDTH, r):
+            d = np.arange(r - j, min(BANDWIDTH, r - j + _BLOCK - 1) + 1)
+            up[j - (r - BANDWIDTH), d - (r - j)] = band[j, d]
+        down = np.zeros((BANDWIDTH, _BLOCK))
+        for c in range(_BLOCK):
+            d = np.arange(_BLOCK - c, BANDWIDTH + 1)
+            down[c + d - _BLOCK, c] = band[r + c, d]
+        own = np.zeros((_BLOCK, _BLOCK))
+        for e in range(_BLOCK):
+            own[np.arange(e, _BLOCK), np.arange(_BLOCK - e)] = band[r : r + _BLOCK - e, e]
+        own = np.tril(own) + np.tril(own, -1).T
+        C = np.concatenate([lin.C, [own[:6, :6], own[6:, 6:]]])
+        sides = [_Side(0, r, False, band[:r]), _Side(r + _BLOCK, N, True, band[r + _BLOCK :])]
+        blocks = [(first * _BLOCK, s, -1) for first, s in grasps]
+        blocks += [(r, k, r), (r + 6, k + 1, r + 6)]  # the separator's hand and object
+    order = sorted(range(len(blocks)), key=lambda p: blocks[p][0])
+    rank = np.empty(len(blocks), np.intp)
+    rank[order] = np.arange(len(blocks))
 
-    def column(s: int) -> FloatArray:
-        sel = edges.g_segment == s
-        first = edges.g_first[s]
-        frames = edges.g_frame[sel]
-        rows = np.zeros((int(frames.max()) + 1 - first, _BLOCK, 6))
-        rows[frames - first] = B[sel]
-        return _forward_local(L, rows.reshape(-1, 6), first * _BLOCK)
+    def factor(side: _Side) -> None:
+        if side.reverse:
+            kernels.band_reverse(side.L)
+        info = kernels.band_cholesky(side.L, lam, min_diagonal)
+        if info != 0:
+            row = side.hi - info if side.reverse else side.lo + info
+            raise np.linalg.LinAlgError(f"normal equations not positive definite (row {row})")
+        for s in range(k):
+            sel = edges.g_segment == s
+            frames = edges.g_frame[sel]
+            first, last = edges.g_first[s], int(frames.max())
+            if first * _BLOCK < side.lo or last * _BLOCK >= side.hi:
+                continue
+            rows = np.zeros((last + 1 - first, _BLOCK, 6))
+            rows[frames - first] = B[sel]
+            r0, local = side.local(rows.reshape(-1, 6), first * _BLOCK)
+            side.pieces.append((int(rank[s]), r0, _forward_local(side.L, local, r0)))
+        if cut is not None:
+            at = up if not side.reverse else down
+            r0, local = side.local(at, r - BANDWIDTH if not side.reverse else r + _BLOCK)
+            Wsep = _forward_local(side.L, local, r0)
+            side.pieces.append((int(rank[k]), r0, Wsep[:, :6].copy()))
+            side.pieces.append((int(rank[k + 1]), r0, Wsep[:, 6:].copy()))
 
-    W = [column(s) for s in range(k)]
-    starts = [first * _BLOCK for first in edges.g_first]
+    _map(pool, factor, sides)
+    grasp = np.array([blocks[p][1] if blocks[p][2] < 0 else -1 for p in order], np.intp)
+    row = np.array([blocks[p][2] for p in order], np.intp)
+    if len(blocks) == 0:
+        return _Factor(n, band, sides, grasp, row, None, pool)
+    C = C[order]
     C = C + lam * np.maximum(np.einsum("kii->ki", C), min_diagonal)[:, :, None] * np.eye(6)
-    S, order = _schur(starts, W, C)
+    S = _schur(sides, C)
     info = kernels.band_cholesky(S)
     if info != 0:
         raise np.linalg.LinAlgError(f"Schur complement not positive definite (row {info})")
-    return _Factor(n, L, starts, W, S, order)
+    return _Factor(n, band, sides, grasp, row, S, pool)
 
 
 #: (row, column) of the 36 entries of a 6 x 6 block, and the lower triangle's 21
@@ -540,35 +691,40 @@ _A, _B = (a.ravel() for a in np.meshgrid(np.arange(6), np.arange(6), indexing="i
 _LOWER = _A >= _B
 
 
-def _schur(
-    starts: list[int], W: list[FloatArray], C: FloatArray
-) -> tuple[FloatArray, NDArray[np.intp]]:
-    """The Schur complement ``S = C - W'W`` of the grasps as a band (in the storage of
-    :func:`kernels.band_cholesky`), and the grasp of each block row.
+def _schur(sides: list[_Side], C: FloatArray) -> FloatArray:
+    """The Schur complement ``S = C - W'W`` of the blocks (``C`` in their order) as a band,
+    in the storage of :func:`kernels.band_cholesky`.
 
-    Two grasps are coupled only where their columns of ``W`` overlap, and a grasp's columns
-    run from its segment to where they have decayed: in the order of their first rows only
-    neighbouring segments overlap, so that ``S`` is block banded, however many grasps.
+    Two blocks are coupled only where their columns of ``W`` overlap in a side, and a block's
+    columns run from its first row there to where they have decayed: in the order of their
+    positions along the chain only neighbouring blocks overlap, so that ``S`` is block banded,
+    however many grasps.
     """
-    k = len(W)
-    order = np.argsort(starts, kind="stable")
-    lo = np.asarray(starts)[order]
-    hi = lo + np.array([len(W[s]) for s in order])
-    # (p, q), q <= p: block rows whose columns overlap, besides the diagonal
-    p_idx, q_idx = np.nonzero(
-        np.tril((lo[None, :] < hi[:, None]) & (lo[:, None] < hi[None, :]), -1)
-    )
-    width = int((p_idx - q_idx).max(initial=0))
-    S = np.zeros((6 * k, 6 * width + 6))
-    for p, s in enumerate(order):
-        block = C[s] - W[s].T @ W[s]
-        S[6 * p + _B[_LOWER], (_A - _B)[_LOWER]] = block[_A[_LOWER], _B[_LOWER]]
-    for p, q in zip(p_idx.tolist(), q_idx.tolist(), strict=True):
-        Wp, Wq = W[order[p]], W[order[q]]
-        a, b = max(lo[p], lo[q]), min(hi[p], hi[q])
-        block = Wp[a - lo[p] : b - lo[p]].T @ Wq[a - lo[q] : b - lo[q]]  # rows p, columns q
+    couplings: dict[tuple[int, int], FloatArray] = {}
+    diagonal = C.copy()
+    for side in sides:
+        pieces = side.pieces
+        lo = np.array([r0 for _, r0, _ in pieces])
+        hi = lo + np.array([len(W) for _, _, W in pieces])
+        for p, _, Wp in pieces:
+            diagonal[p] -= Wp.T @ Wp
+        # pairs of pieces whose rows overlap
+        overlap = (lo[None, :] < hi[:, None]) & (lo[:, None] < hi[None, :])
+        a_idx, b_idx = np.nonzero(np.triu(overlap, 1))
+        for a, b in zip(a_idx.tolist(), b_idx.tolist(), strict=True):
+            (p, _, Wp), (q, _, Wq) = pieces[a], pieces[b]
+            if p < q:
+                (p, Wp, a), (q, Wq, b) = (q, Wq, b), (p, Wp, a)
+            s, e = max(lo[a], lo[b]), min(hi[a], hi[b])
+            block = Wp[s - lo[a] : e - lo[a]].T @ Wq[s - lo[b] : e - lo[b]]  # rows p, columns q
+            couplings[p, q] = couplings.get((p, q), 0.0) + block
+    width = max((p - q for p, q in couplings), default=0)
+    S = np.zeros((6 * len(C), 6 * width + 6))
+    for p in range(len(C)):
+        S[6 * p + _B[_LOWER], (_A - _B)[_LOWER]] = diagonal[p][_A[_LOWER], _B[_LOWER]]
+    for (p, q), block in couplings.items():
         S[6 * q + _B, 6 * (p - q) + _A - _B] = -block[_A, _B]
-    return S, order.astype(np.intp)
+    return S
 
 
 def solve_normal_equations(
@@ -610,6 +766,7 @@ def compile_kernels() -> float:
     lin = _accumulate(edges, V, kernels.NORMAL)
     dx, dg = _factorize(edges, lin, 0.0, 1e-6, consume=True).solve(lin.bx, lin.bg)
     V.retract(dx, dg)
+    kernels.band_reverse(np.zeros((2, BANDWIDTH + 1)))  # used by long chains' lower sides
     seconds = time.perf_counter() - t0
     # over a second means compiled rather than loaded: worth saying, it happens once
     log.log(
@@ -706,7 +863,7 @@ def _solve(
         """The factor's band, for the next normal matrix to reuse: a normal matrix is built
         only where a fresh factor follows, so the old one is not needed any more."""
         nonlocal factor
-        band, factor = (None, None) if factor is None else (factor.L, None)
+        band, factor = (None, None) if factor is None else (factor.band, None)
         return band
 
     fresh = True  # factor the normal matrix at the current state
@@ -716,7 +873,7 @@ def _solve(
             if lin.band is None:
                 lin = _accumulate(edges, V, kernels.NORMAL, pool, spent())
             try:
-                factor = _factorize(edges, lin, lam, opt.min_diagonal, consume=True)
+                factor = _factorize(edges, lin, lam, opt.min_diagonal, consume=True, pool=pool)
             except np.linalg.LinAlgError:
                 lam *= opt.lambda_factor
                 log.debug("LM: system not positive definite, lambda -> %.3g", lam)
