@@ -37,7 +37,10 @@ console script of this interpreter's environment (no shell or pyenv shim in betw
   slow gmr's many small triangular solves many times over on a busy 2-core machine.
 
 The machine line and the load average come first (the machine is shared: the timings are
-only as good as its quiet).
+only as good as its quiet). The processes run with ``PYTHONDONTWRITEBYTECODE`` unset, whatever
+this process has: a user's Python keeps the compiled modules of an editable install in
+``__pycache__`` after its first run, and a sandbox that sets the variable would have every run
+compile demo2robot's own modules from source again (the untimed first runs write them).
 
 Run
 ---
@@ -120,7 +123,8 @@ class Process:
 
 def run(command: Sequence[str | Path], env: Mapping[str, str] | None = None) -> Process:
     """Run ``command`` to its end; wall clock and ``ru_maxrss`` (KiB on Linux) of the child.
-    ``env`` is added to this process's environment.
+    ``env`` is added to this process's environment (less ``PYTHONDONTWRITEBYTECODE``: see
+    the module docstring).
 
     Raises
     ------
@@ -128,9 +132,10 @@ def run(command: Sequence[str | Path], env: Mapping[str, str] | None = None) -> 
         If it exits with a non-zero status.
     """
     argv = [str(a) for a in command]
+    environ = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
-        child = subprocess.Popen(argv, stdout=out, stderr=err, env={**os.environ, **(env or {})})
+        child = subprocess.Popen(argv, stdout=out, stderr=err, env={**environ, **(env or {})})
         _, status, usage = os.wait4(child.pid, 0)
         seconds = time.perf_counter() - t0
         child.returncode = os.waitstatus_to_exitcode(status)
