@@ -236,6 +236,17 @@ def _dense_normal_equations(lin, n, k, segment_of_frame):
     return A, np.concatenate([lin.bx.ravel(), lin.bg.ravel()])
 
 
+def _normal_equations_at_start(p: CorrectionProblem):
+    """The start state, its linearization and the dense normal matrix and gradient."""
+    state = State(p.hand, p.obj, p.grasp)
+    lin = linearize(p, state)
+    g = p.grasp_edges
+    A, b = _dense_normal_equations(
+        lin, p.n_frames, p.n_grasps, zip(g.index, g.segment, strict=True)
+    )
+    return state, lin, A, b
+
+
 def _whitened_residuals(p: CorrectionProblem, state: State) -> np.ndarray:
     """Every edge's ``L e`` stacked, from the numpy SE(3) module (independent of the kernels)."""
     H, O, G = state.hand, state.obj, state.grasp
@@ -257,12 +268,10 @@ def test_normal_matrix_is_gauss_newton_of_the_finite_difference_jacobian(part_fr
     from demo2robot.correct import solver
 
     monkeypatch.setattr(solver, "PART_FRAMES", part_frames)
-    rng = np.random.default_rng(13)
-    p = random_problem(rng)
+    p = random_problem(np.random.default_rng(13))
     n, k = p.n_frames, p.n_grasps
-    state = State(p.hand, p.obj, p.grasp)
+    state, lin, A, b = _normal_equations_at_start(p)
     r = _whitened_residuals(p, state)
-    lin = linearize(p, state)
     assert lin.cost == pytest.approx(0.5 * r @ r, rel=1e-12)
     columns = []
     unknowns = [(w, i) for i in range(n) for w in ("hand", "obj")] + [
@@ -277,8 +286,6 @@ def test_normal_matrix_is_gauss_newton_of_the_finite_difference_jacobian(part_fr
             minus = _whitened_residuals(p, _perturbed(state, which, i, -d))
             columns.append((plus - minus) / (2 * eps))
     J = np.stack(columns, axis=1)
-    g = p.grasp_edges
-    A, b = _dense_normal_equations(lin, n, k, zip(g.index, g.segment, strict=True))
     scale = np.abs(J.T @ J).max()
     np.testing.assert_allclose(A, J.T @ J, atol=1e-7 * scale)
     np.testing.assert_allclose(b, J.T @ r, atol=1e-7 * np.abs(J.T @ r).max())
@@ -452,11 +459,7 @@ def test_long_normal_matrix_against_directional_derivatives(part_frames, monkeyp
     monkeypatch.setattr(solver, "PART_FRAMES", part_frames)
     rng = np.random.default_rng(5)
     p = _long_problem(rng)
-    n, k = p.n_frames, p.n_grasps
-    state = State(p.hand, p.obj, p.grasp)
-    lin = linearize(p, state)
-    g = p.grasp_edges
-    A, b = _dense_normal_equations(lin, n, k, zip(g.index, g.segment, strict=True))
+    state, _, A, b = _normal_equations_at_start(p)
     r = _whitened_residuals(p, state)
     eps = 1e-5
 
