@@ -298,7 +298,7 @@ def _split(monkeypatch, split: bool, p: CorrectionProblem) -> None:
 
     if split:
         monkeypatch.setattr(solver, "SPLIT_FRAMES", 2)
-    assert (solver._separator(solver._prepare(p)) is not None) == split
+    assert (solver._prepare(p).cut is not None) == split
 
 
 @pytest.mark.parametrize("split", [False, True])
@@ -493,3 +493,24 @@ def test_a_reused_band_is_overwritten_everywhere(monkeypatch):
     assert reused.band is garbage
     np.testing.assert_array_equal(reused.band, fresh.band)
     np.testing.assert_array_equal(reused.bx, fresh.bx)
+
+
+def test_the_separator_is_the_free_frame_nearest_the_middle(monkeypatch):
+    """Outside every grasp's segment (first to last ternary edge, gaps in its edges included),
+    within the chain's middle half, and only from ``SPLIT_FRAMES`` frames on."""
+    from demo2robot.correct import solver
+
+    def cut(n, *segments):
+        frames = np.concatenate([np.asarray(s, np.intp) for s in segments] or [np.zeros(0, int)])
+        labels = np.concatenate(
+            [np.full(len(s), i, np.intp) for i, s in enumerate(segments)] or [np.zeros(0, int)]
+        )
+        return solver._separator(n, frames.astype(np.intp), labels, len(segments))
+
+    assert cut(100) is None  # shorter than SPLIT_FRAMES
+    monkeypatch.setattr(solver, "SPLIT_FRAMES", 2)
+    assert cut(100) == 50
+    assert cut(100, range(40, 56)) == 56  # 39 and 56 are free: 56 is nearer 50
+    assert cut(100, [44, 47, 62]) == 43  # 44 .. 62 taken, the gaps between its edges too
+    assert cut(100, range(20, 80)) is None  # the middle half is taken
+    assert cut(5) is None  # two frames on either side at least: too short

@@ -327,9 +327,9 @@ def accumulate(
 
     They are taken in runs of ``SWEEP_FRAMES`` frames (the run's unary edges, its binary edges,
     its ternary edges), so that the band's rows of a run are written while they are in cache.
-    Every entry of the band and the gradient receives its terms in the order of the kinds above
-    but for its first two, which commute: the sums are those of a pass over all unary edges,
-    then all binary, then all ternary.
+    With one unary edge per vertex, every entry of the band and the gradient receives its terms
+    in the order of a pass over all unary edges, then all binary, then all ternary, but for its
+    first two, which commute: the same sums to the bit.
 
     Every error ``e = Log(E)`` has the derivative ``Jr^-1(e)`` with respect to a right
     perturbation of its error pose ``E``; the vertices' follow by the adjoint: unary ``X``:
@@ -351,15 +351,15 @@ def accumulate(
     nu, nb, ng = u_vertex.shape[0], b_vertex.shape[0], g_frame.shape[0]
     zeroed = lo  # the band's rows of the frames [lo, zeroed) are zero
     while qu < nu or qb < nb or qg < ng:
-        # the frames [f, end) from the next one with an edge
-        f = n
+        # the frames [start, end) from the next one with an edge
+        start = n
         if qu < nu:
-            f = min(f, u_vertex[qu] - n if u_vertex[qu] >= n else u_vertex[qu])
+            start = min(start, u_vertex[qu] - n if u_vertex[qu] >= n else u_vertex[qu])
         if qb < nb:
-            f = min(f, b_vertex[qb] - n if b_vertex[qb] >= n else b_vertex[qb])
+            start = min(start, b_vertex[qb] - n if b_vertex[qb] >= n else b_vertex[qb])
         if qg < ng:
-            f = min(f, g_frame[qg])
-        end = f + SWEEP_FRAMES
+            start = min(start, g_frame[qg])
+        end = start + SWEEP_FRAMES
         if normal and zeroed < min(end + 1, hi):  # their rows and the next frame's
             band[12 * zeroed : 12 * min(end + 1, hi)] = 0.0
             zeroed = min(end + 1, hi)
@@ -409,6 +409,8 @@ def accumulate(
                     _add_atb_dense(B, qg, 6, Jm, JG)
                     _add_atb_dense(C, s, 0, JG, JG)
             qg += 1
+    if normal and zeroed < hi:  # frames after the last edge
+        band[12 * zeroed : 12 * hi] = 0.0
     return cost
 
 

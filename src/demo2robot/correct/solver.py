@@ -181,6 +181,7 @@ class _Edges:
     g_first: tuple[int, ...]  # first frame of each grasp's edges
     u_order: NDArray[np.intp]
     parts: tuple[_Part, ...]  # the frames in runs, each accumulated on its own
+    cut: int | None  # the separator frame of a long chain (:func:`_separator`)
 
 
 def _contiguous(a: NDArray[np.float64]) -> FloatArray:
@@ -290,6 +291,7 @@ def _prepare(problem: CorrectionProblem) -> _Edges:
         parts=_parts(
             n, np.where(u_vertex >= n, u_vertex - n, u_vertex), np.repeat(chain, 2), g_frame
         ),
+        cut=_separator(n, g_frame, ge.segment[g_order], k),
     )
 
 
@@ -509,21 +511,24 @@ class _Side:
         out[self.lo : self.hi] = w[::-1] if self.reverse else w
 
 
-def _separator(edges: _Edges) -> int | None:
-    """The frame that cuts the chain into two sides, or None for one: the frame without a
-    ternary edge nearest the middle, within its middle half (at such a frame the hand and the
-    object are not coupled, so its two 6-blocks are eliminated like grasps)."""
-    n = edges.n
+def _separator(
+    n: int, g_frame: NDArray[np.intp], g_segment: NDArray[np.intp], k: int
+) -> int | None:
+    """The frame that cuts a chain of ``n`` frames into two sides, or None for one: the frame
+    outside every grasp's segment (its first to its last ternary edge) nearest the middle,
+    within the middle half. At such a frame the hand and the object are not coupled, so that
+    its two 6-blocks are eliminated like grasps."""
     if n < SPLIT_FRAMES:
         return None
-    # frames inside a grasp's segment (its first to its last ternary edge) are not free
     inside = np.zeros(n + 1, np.intp)
-    for s in range(edges.k):
-        frames = edges.g_frame[edges.g_segment == s]
+    for s in range(k):
+        frames = g_frame[g_segment == s]
         inside[frames.min()] += 1
         inside[frames.max() + 1] -= 1
     free = np.cumsum(inside[:n]) == 0
-    candidates = np.flatnonzero(free[n // 4 : n - n // 4]) + n // 4
+    # two frames at least on either side: the separator's couplings reach 17 rows into each
+    lo, hi = max(n // 4, 2), min(n - n // 4, n - 3)
+    candidates = np.flatnonzero(free[lo:hi]) + lo
     if len(candidates) == 0:
         return None
     return int(candidates[np.argmin(np.abs(candidates - n // 2))])
@@ -618,7 +623,7 @@ def _factorize(
     if consume:
         lin.band = None
     N = n * _BLOCK
-    cut = _separator(edges)
+    cut = edges.cut
     grasps = [(int(edges.g_first[s]), s) for s in range(k)]  # (first frame, grasp)
     if cut is None:
         sides = [_Side(0, N, False, band)]
