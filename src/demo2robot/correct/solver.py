@@ -330,6 +330,17 @@ class _Vertices:
         return _Vertices(XR, Xt, GR, Gt)
 
 
+def _map(
+    pool: Executor | None, fn: Callable[[Item], Result], items: Iterable[Item]
+) -> list[Result]:
+    """``[fn(x) for x in items]``, on ``pool``'s threads where there is one and more than one
+    item."""
+    items = list(items)
+    if pool is None or len(items) < 2:
+        return [fn(x) for x in items]
+    return list(pool.map(fn, items))
+
+
 @dataclass(eq=False)
 class _Linearization:
     """Cost and gradient at one state and, when built with the normal matrix, its blocks.
@@ -409,10 +420,7 @@ def _accumulate(
         )
 
     jobs = [(p, q.unary, q.binary, q.ternary, q.lo, q.hi) for p, q in enumerate(parts)]
-    if pool is None or len(jobs) == 1:
-        costs = [run(*job) for job in jobs]
-    else:
-        costs = list(pool.map(lambda job: run(*job), jobs))
+    costs = _map(pool, lambda job: run(*job), jobs)
     costs += [run(0, empty, q.boundary, empty, 0, 0) for q in parts[:-1]]
     cost = math.fsum(costs)
     if normal:
@@ -433,17 +441,6 @@ def linearize(problem: CorrectionProblem, state: State) -> _Linearization:
 def _per_vertex(x: FloatArray) -> FloatArray:
     """Frame rows (n, 12) ``[hand, object]`` as vertex rows (2n, 6), hands then objects."""
     return np.concatenate([x[:, :6], x[:, 6:]])
-
-
-def _map(
-    pool: Executor | None, fn: Callable[[Item], Result], items: Iterable[Item]
-) -> list[Result]:
-    """``[fn(x) for x in items]``, on ``pool``'s threads where there is one and more than one
-    item."""
-    items = list(items)
-    if pool is None or len(items) < 2:
-        return [fn(x) for x in items]
-    return list(pool.map(fn, items))
 
 
 #: a Schur column's tail is dropped once its last rows fall below this fraction of its peak
