@@ -10,9 +10,11 @@ What is done with repeated or decreasing stamps is decided in one place for all 
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -186,6 +188,38 @@ def nanoseconds(text: str, path: Path, lineno: int) -> float:
     if _INTEGER.fullmatch(s):
         return int(s) / 10**9  # int / int: correctly rounded
     return number(s, path, lineno) * 1e-9
+
+
+def header_rows(
+    text: str,
+    path: Path,
+    columns: Callable[[list[str], int], list[int]],
+    comments: bool = False,
+) -> Iterator[tuple[int, list[str], list[int]]]:
+    """The data rows of a comma-separated text under a header line, as ``(line number,
+    fields, columns)``: the fields stripped, ``columns`` what ``columns(header, line number)``
+    picked from the header's stripped fields (it raises where the header will not do). Blank
+    lines are skipped, and with ``comments`` those starting with ``#``.
+
+    Raises
+    ------
+    InputError
+        Naming the file and line: a row of another length than the header.
+    """
+    reader = csv.reader(io.StringIO(text))
+    width = 0
+    cols: list[int] | None = None
+    for fields in reader:
+        lineno = reader.line_num
+        if not "".join(fields).strip() or (comments and fields[0].lstrip().startswith("#")):
+            continue
+        fields = [f.strip() for f in fields]
+        if cols is None:
+            width, cols = len(fields), columns(fields, lineno)
+            continue
+        if len(fields) != width:
+            raise InputError(f"expected {width} columns, got {len(fields)}", path, lineno)
+        yield lineno, fields, cols
 
 
 def rows(data: list[list[float]], stamps: list[str], lines: list[int], source: Path) -> Rows:

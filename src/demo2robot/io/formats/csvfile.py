@@ -4,8 +4,6 @@ exports, pandas' ``to_csv``)."""
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -16,6 +14,7 @@ from demo2robot.io.formats.base import (
     Options,
     Rows,
     first_data_line,
+    header_rows,
     is_float,
     pose_values,
     rows,
@@ -41,31 +40,22 @@ def read(text: str, path: Path, options: Options) -> Rows:
         Naming the file and line: a header without the eight columns, a row of another
         length, a value that is not a number, NaN/inf, a zero quaternion.
     """
-    reader = csv.reader(io.StringIO(text))
-    header: list[str] | None = None
-    cols: list[int] = []
+
+    def columns(header: list[str], lineno: int) -> list[int]:
+        names = [f.lower() for f in header]
+        missing = [c for c in COLUMNS if c not in names]
+        if missing:
+            raise InputError(
+                f"CSV header lacks column(s) {', '.join(missing)}; expected {','.join(COLUMNS)}",
+                path,
+                lineno,
+            )
+        return [names.index(c) for c in COLUMNS]
+
     data: list[list[float]] = []
     stamps: list[str] = []
     lines: list[int] = []
-    for fields in reader:
-        lineno = reader.line_num
-        if not "".join(fields).strip() or fields[0].lstrip().startswith("#"):
-            continue
-        fields = [f.strip() for f in fields]
-        if header is None:
-            header = [f.lower() for f in fields]
-            missing = [c for c in COLUMNS if c not in header]
-            if missing:
-                raise InputError(
-                    f"CSV header lacks column(s) {', '.join(missing)}; "
-                    f"expected {','.join(COLUMNS)}",
-                    path,
-                    lineno,
-                )
-            cols = [header.index(c) for c in COLUMNS]
-            continue
-        if len(fields) != len(header):
-            raise InputError(f"expected {len(header)} columns, got {len(fields)}", path, lineno)
+    for lineno, fields, cols in header_rows(text, path, columns, comments=True):
         data.append(pose_values([fields[c] for c in cols], path, lineno))
         stamps.append(fields[cols[0]])
         lines.append(lineno)

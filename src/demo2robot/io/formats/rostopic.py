@@ -12,13 +12,19 @@ and orientation (rotation) columns.
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Sequence
 from pathlib import Path
 
 from demo2robot.errors import InputError
-from demo2robot.io.formats.base import Format, Options, Rows, nanoseconds, pose_values, rows
+from demo2robot.io.formats.base import (
+    Format,
+    Options,
+    Rows,
+    header_rows,
+    nanoseconds,
+    pose_values,
+    rows,
+)
 
 STAMP = "field.header.stamp"
 
@@ -72,29 +78,20 @@ def read(text: str, path: Path, options: Options) -> Rows:
         columns, a row of another length, a value that is not a number, NaN/inf, a zero
         quaternion.
     """
-    reader = csv.reader(io.StringIO(text))
-    names: list[str] | None = None
-    cols: list[int] = []
+
+    def columns(header: list[str], lineno: int) -> list[int]:
+        if not header[0].startswith("%time"):
+            raise InputError(
+                "expected the header of rostopic echo -p: %time,field.header.seq,...",
+                path,
+                lineno,
+            )
+        return _pose_columns(header, path, lineno)
+
     data: list[list[float]] = []
     stamps: list[str] = []
     lines: list[int] = []
-    for fields in reader:
-        lineno = reader.line_num
-        if not "".join(fields).strip():
-            continue
-        fields = [f.strip() for f in fields]
-        if names is None:
-            if not fields[0].startswith("%time"):
-                raise InputError(
-                    "expected the header of rostopic echo -p: %time,field.header.seq,...",
-                    path,
-                    lineno,
-                )
-            names = fields
-            cols = _pose_columns(names, path, lineno)
-            continue
-        if len(fields) != len(names):
-            raise InputError(f"expected {len(names)} columns, got {len(fields)}", path, lineno)
+    for lineno, fields, cols in header_rows(text, path, columns):
         t = nanoseconds(fields[cols[0]], path, lineno)
         data.append([t, *pose_values([fields[c] for c in cols[1:]], path, lineno)])
         stamps.append(fields[cols[0]])
