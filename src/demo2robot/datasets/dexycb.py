@@ -393,6 +393,13 @@ def _strip_tag(text: str) -> str:
     return text
 
 
+def _spaces(text: str, i: int) -> int:
+    """The index of the first character from ``i`` on that is not a space."""
+    while i < len(text) and text[i] == " ":
+        i += 1
+    return i
+
+
 class _Yaml:
     """A line-based reader of block YAML with flow collections inside."""
 
@@ -553,8 +560,7 @@ class _Yaml:
 
     def flow(self, text: str, i: int, lineno: int) -> tuple[Any, int]:
         """The flow node at ``text[i:]`` and the index after it."""
-        while i < len(text) and text[i] == " ":
-            i += 1
+        i = _spaces(text, i)
         if text.startswith("!", i):
             while i < len(text) and text[i] != " ":
                 i += 1
@@ -568,40 +574,37 @@ class _Yaml:
             items: list[Any] = []
             i += 1
             while True:
-                while i < len(text) and text[i] == " ":
-                    i += 1
+                i = _spaces(text, i)
                 if text.startswith("]", i):
                     return items, i + 1
                 value, i = self.flow(text, i, lineno)
                 items.append(value)
-                while i < len(text) and text[i] == " ":
-                    i += 1
-                if text.startswith(",", i):
-                    i += 1
-                elif not text.startswith("]", i):
-                    self.fail("expected ',' or ']'", lineno)
+                i = self.after_item(text, i, "]", lineno)
         if c == "{":
             out: dict[str, Any] = {}
             i += 1
             while True:
-                while i < len(text) and text[i] == " ":
-                    i += 1
+                i = _spaces(text, i)
                 if text.startswith("}", i):
                     return out, i + 1
                 key, i = self.flow_scalar(text, i, lineno, ":,}")
-                while i < len(text) and text[i] == " ":
-                    i += 1
+                i = _spaces(text, i)
                 item: Any = None
                 if text.startswith(":", i):
                     item, i = self.flow(text, i + 1, lineno)
                 out[str(key)] = item
-                while i < len(text) and text[i] == " ":
-                    i += 1
-                if text.startswith(",", i):
-                    i += 1
-                elif not text.startswith("}", i):
-                    self.fail("expected ',' or '}'", lineno)
+                i = self.after_item(text, i, "}", lineno)
         return self.flow_scalar(text, i, lineno, ",]}")
+
+    def after_item(self, text: str, i: int, close: str, lineno: int) -> int:
+        """The index after the spaces and the ``,`` that follow an item of a flow collection,
+        or of its ``close`` (left to be read)."""
+        i = _spaces(text, i)
+        if text.startswith(",", i):
+            return i + 1
+        if not text.startswith(close, i):
+            self.fail(f"expected ',' or '{close}'", lineno)
+        return i
 
     def flow_scalar(self, text: str, i: int, lineno: int, stops: str) -> tuple[Any, int]:
         if i >= len(text):
