@@ -81,6 +81,7 @@ from demo2robot.correct import (
     solve,
 )
 from demo2robot.correct.robust import RobustOptions, solve_robust
+from demo2robot.correct.solver import Kernels, SolverOptions
 from demo2robot.se3 import SE3, interpolate
 from demo2robot.segment import MANIPULATION, REACH, RETREAT, Segmentation
 from demo2robot.trajectory import Trajectory
@@ -381,16 +382,18 @@ def _best_of(repeat: int, fn: Callable[[], T]) -> tuple[T, float]:
     return out, best
 
 
-def run_robust(problem: CorrectionProblem, repeat: int) -> tuple[Run, int]:
+def run_robust(problem: CorrectionProblem, repeat: int, kernels: Kernels) -> tuple[Run, int]:
     """``solve_robust`` with the default (Huber) kernel; the run and its reweighting rounds."""
-    fit, seconds = _best_of(repeat, lambda: solve_robust(problem, RobustOptions()))
+    options = SolverOptions(kernels=kernels)
+    fit, seconds = _best_of(repeat, lambda: solve_robust(problem, RobustOptions(), options))
     s = fit.summary
     run = Run("demo2robot LM + Huber (IRLS)", s.iterations, s.initial_cost, s.final_cost, seconds)
     return run, fit.rounds
 
 
-def run_demo2robot(problem: CorrectionProblem, repeat: int) -> tuple[Run, State]:
-    (state, summary), seconds = _best_of(repeat, lambda: solve(problem))
+def run_demo2robot(problem: CorrectionProblem, repeat: int, kernels: Kernels) -> tuple[Run, State]:
+    options = SolverOptions(kernels=kernels)
+    (state, summary), seconds = _best_of(repeat, lambda: solve(problem, options))
     note = "" if summary.converged else "not converged"
     run = Run(
         "demo2robot LM", summary.iterations, summary.initial_cost, summary.final_cost, seconds, note
@@ -481,16 +484,22 @@ def _position_rms(a: SE3, b: SE3) -> float:
     return float(np.sqrt(np.mean(np.sum((a.translation - b.translation) ** 2, axis=1))))
 
 
-def warm_up() -> None:
-    """An untimed solve of a small problem by each library (lazy imports, first-call costs)."""
+def warm_up(kernels: Kernels) -> None:
+    """An untimed solve of a small problem by each library (lazy imports, first-call costs;
+    numba's kernels loaded, where they are the ones measured)."""
     problem = make_problem(MIN_FRAMES, 0).problem
-    solve(problem)
+    solve(problem, SolverOptions(kernels=kernels))
     graph, values = to_gtsam(problem)
     graph.linearize(values).optimize()
 
 
 def measure(
-    n: int, seed: int, repeat: int, skip_lm_above: int, segments: int | None = None
+    n: int,
+    seed: int,
+    repeat: int,
+    skip_lm_above: int,
+    segments: int | None = None,
+    kernels: Kernels = "numba",
 ) -> SizeResult:
     print(f"\n== n = {n} frames (seed {seed}, best of {repeat}) ==", flush=True)
     t0 = time.perf_counter()
@@ -515,10 +524,10 @@ def measure(
 
     runs: list[Run] = []
     print("solving: demo2robot ...", flush=True)
-    d2r, state = run_demo2robot(problem, repeat)
+    d2r, state = run_demo2robot(problem, repeat, kernels)
     runs.append(d2r)
     print("solving: demo2robot with the Huber kernel ...", flush=True)
-    robust, rounds = run_robust(problem, repeat)
+    robust, rounds = run_robust(problem, repeat, kernels)
     print("solving: GTSAM Gauss-Newton ...", flush=True)
     runs.append(run_gtsam_gauss_newton(graph, values, repeat))
     skipped = n > skip_lm_above
@@ -680,6 +689,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="K",
         help=f"manipulation segments per problem (default: one per {FRAMES_PER_CYCLE} frames)",
     )
+    parser.add_argument(
+        "--kernels",
+        choices=["numba", "numpy"],
+        default="numba",
+        help="the solver's kernels (SolverOptions.kernels): numba's, loaded before the clock "
+        "(a process that has paid their start-up, or a chain from JIT_FRAMES frames on), or "
+        "numpy's and LAPACK's (a shorter chain in a fresh process; bench_kernels.py)",
+    )
     parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
     if gtsam is None:
@@ -687,12 +704,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if any(n < MIN_FRAMES for n in args.sizes):
         parser.error(f"sizes must be >= {MIN_FRAMES} frames (one reach/manipulate/retreat cycle)")
-    warm_up()
+    print(f"demo2robot's kernels: {args.kernels}")
+    warm_up(args.kernels)
     results = []
     for n in args.sizes:
         repeat = args.repeat if args.repeat is not None else (5 if n <= 2000 else 3)
         results.append(
-            measure(n, args.seed, max(repeat, 1), args.skip_gtsam_lm_above, args.segments)
+            measure(
+                n, args.seed, max(repeat, 1), args.skip_gtsam_lm_above, args.segments, args.kernels
+            )
         )
     ok = report(results)
     return 1 if args.check and not ok else 0

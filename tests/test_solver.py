@@ -17,6 +17,20 @@ from demo2robot.correct.solver import SolverOptions, linearize
 from demo2robot.se3 import SE3
 
 EYE6 = np.eye(6)
+
+
+@pytest.fixture(params=["numpy", "numba"])
+def kernels(request, monkeypatch):
+    """The test with each of the solver's kernels (numpy and LAPACK, numba's compiled ones):
+    every solve, linearization and cost takes them, whatever ``SolverOptions.kernels`` says."""
+    from demo2robot.correct import solver
+
+    chosen = solver.kernels_for(request.param, 0)
+    assert chosen.__name__.endswith("arrays" if request.param == "numpy" else "kernels")
+    monkeypatch.setattr(solver, "kernels_for", lambda choice, n_frames: chosen)
+    return chosen
+
+
 # tight enough that the linear convergence of Gauss-Newton on a non-zero-residual problem
 # reaches ~1e-8 in the vertex values (the cost is flat to 1e-15 there)
 TIGHT = SolverOptions(relative_tolerance=1e-15, max_iterations=100)
@@ -93,7 +107,7 @@ def test_two_pose_graph_rotation():
     assert summary.final_cost == pytest.approx(0.5 * 3 * 0.1**2, rel=1e-9)
 
 
-def test_three_pose_graph_with_grasp():
+def test_three_pose_graph_with_grasp(kernels):
     """Hand, object and grasp vertex of one frame plus a second frame; translations only.
 
     All measurements are translations along x. Then no rotation lowers the cost to first
@@ -182,7 +196,7 @@ def _perturbed(state: State, which: str, i: int, d: np.ndarray) -> State:
     return State(parts["hand"], parts["obj"], parts["grasp"])
 
 
-def test_gradient_matches_finite_differences_of_the_cost():
+def test_gradient_matches_finite_differences_of_the_cost(kernels):
     rng = np.random.default_rng(3)
     p = random_problem(rng)
     state = State(p.hand, p.obj, p.grasp)
@@ -201,7 +215,7 @@ def test_gradient_matches_finite_differences_of_the_cost():
                 assert fd == pytest.approx(grad[i, k], rel=1e-5, abs=1e-5), (which, i, k)
 
 
-def test_optimum_is_stationary_and_lower_than_neighbours():
+def test_optimum_is_stationary_and_lower_than_neighbours(kernels):
     rng = np.random.default_rng(7)
     p = random_problem(rng)
     state, summary = solve(p, TIGHT)
@@ -261,7 +275,9 @@ def _whitened_residuals(p: CorrectionProblem, state: State) -> np.ndarray:
 
 
 @pytest.mark.parametrize("part_frames", [2048, 3])
-def test_normal_matrix_is_gauss_newton_of_the_finite_difference_jacobian(part_frames, monkeypatch):
+def test_normal_matrix_is_gauss_newton_of_the_finite_difference_jacobian(
+    part_frames, monkeypatch, kernels
+):
     """``J'J`` and ``J'r`` of the kernels against a central-difference Jacobian of the
     residuals computed with numpy, in the solver's order of unknowns; in one part, and cut
     into parts of 3 frames (a grasp segment and the binary edges cross the cuts)."""
@@ -291,19 +307,19 @@ def test_normal_matrix_is_gauss_newton_of_the_finite_difference_jacobian(part_fr
     np.testing.assert_allclose(b, J.T @ r, atol=1e-7 * np.abs(J.T @ r).max())
 
 
-def _split(monkeypatch, split: bool, p: CorrectionProblem) -> None:
+def _split(monkeypatch, split: bool, p: CorrectionProblem, kernels) -> None:
     """Cut ``p``'s chain at a separator frame (as the solver does from ``SPLIT_FRAMES`` frames
     on) or not, and check that it is."""
     from demo2robot.correct import solver
 
     if split:
         monkeypatch.setattr(solver, "SPLIT_FRAMES", 2)
-    assert (solver._prepare(p).cut is not None) == split
+    assert (solver._prepare(p, kernels).cut is not None) == split
 
 
 @pytest.mark.parametrize("split", [False, True])
 @pytest.mark.parametrize("gap, relabel", [(False, False), (True, False), (False, True)])
-def test_banded_schur_solve_matches_a_dense_solve(gap, relabel, split, monkeypatch):
+def test_banded_schur_solve_matches_a_dense_solve(gap, relabel, split, monkeypatch, kernels):
     """Long chains (the Schur columns' tails are followed and cut; the last two grasps'
     overlap) against numpy's dense solve; also with the grasps numbered out of time order, and
     cut at a separator frame (frame 200, in the gap: the sides' columns reach it)."""
@@ -334,19 +350,19 @@ def test_banded_schur_solve_matches_a_dense_solve(gap, relabel, split, monkeypat
         object_smooth=ChainEdges(SE3.exp(rng.normal(scale=0.05, size=(n - 1, 6))), eye(n - 1, 5.0)),
         grasp_edges=GraspEdges(gidx, gseg, eye(len(gidx), 3.0)),
     )
-    _split(monkeypatch, split, p)
+    _split(monkeypatch, split, p, kernels)
     lin = linearize(p, State(p.hand, p.obj, p.grasp))
     A, b = _dense_normal_equations(lin, n, 3, zip(gidx, gseg, strict=True))
     lam = 1e-3
     A_damped = A + lam * np.diag(np.maximum(np.diag(A), 1e-6))
     expected = np.linalg.solve(A_damped, -b)
-    dx, dg = solve_normal_equations(_prepare(p), lin, lam, 1e-6)
+    dx, dg = solve_normal_equations(_prepare(p, kernels), lin, lam, 1e-6)
     got = np.concatenate([dx.ravel(), dg.ravel()])
     np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-11 * np.abs(expected).max())
 
 
 @pytest.mark.parametrize("split", [False, True])
-def test_schur_tail_reaching_the_end_of_the_chain(split, monkeypatch):
+def test_schur_tail_reaching_the_end_of_the_chain(split, monkeypatch, kernels):
     """Weak priors and stiff chains: the Schur column's tail does not decay before the end (of
     the chain, or of the upper side of a separator frame, coupling the grasp to it)."""
     from demo2robot.correct.solver import _prepare, solve_normal_equations
@@ -374,17 +390,17 @@ def test_schur_tail_reaching_the_end_of_the_chain(split, monkeypatch):
         ),
         grasp_edges=GraspEdges(seg, np.zeros(len(seg), np.intp), eye(len(seg), 3.0)),
     )
-    _split(monkeypatch, split, p)
+    _split(monkeypatch, split, p, kernels)
     lin = linearize(p, State(p.hand, p.obj, p.grasp))
     A, b = _dense_normal_equations(lin, n, 1, zip(seg, np.zeros(len(seg), int), strict=True))
     expected = np.linalg.solve(A, -b)
-    dx, dg = solve_normal_equations(_prepare(p), lin, 0.0, 1e-6)
+    dx, dg = solve_normal_equations(_prepare(p, kernels), lin, 0.0, 1e-6)
     got = np.concatenate([dx.ravel(), dg.ravel()])
     # weak priors and stiff chains (slow decay, condition ~1e7): both solves lose digits
     np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-8 * np.abs(expected).max())
 
 
-def test_threads_and_parts_do_not_change_the_answer(monkeypatch):
+def test_threads_and_parts_do_not_change_the_answer(monkeypatch, kernels):
     """The parts and the separator are the same on any machine, and the threads only run them:
     one thread and three give bit-identical optima; parts of 5 frames and a cut chain agree with
     one part and one factor to rounding."""
@@ -393,7 +409,7 @@ def test_threads_and_parts_do_not_change_the_answer(monkeypatch):
     rng = np.random.default_rng(3)
     p = random_problem(rng, n=40)
     monkeypatch.setattr(solver, "PART_FRAMES", 5)
-    _split(monkeypatch, True, p)  # and the sides are factored side by side
+    _split(monkeypatch, True, p, kernels)  # and the sides are factored side by side
     one, s1 = solve(p, SolverOptions(threads=1))
     three, s3 = solve(p, SolverOptions(threads=3))
     for a, b in ((one.hand, three.hand), (one.obj, three.obj), (one.grasp, three.grasp)):
@@ -449,7 +465,7 @@ def _retracted(state: State, d: np.ndarray) -> State:
 
 
 @pytest.mark.parametrize("part_frames", [2048, 50])
-def test_long_normal_matrix_against_directional_derivatives(part_frames, monkeypatch):
+def test_long_normal_matrix_against_directional_derivatives(part_frames, monkeypatch, kernels):
     """``u' A v = (J u) . (J v)`` and ``A``'s gradient ``J' r`` against ``r . (J v)`` on a
     200-frame graph, ``J v`` by central differences of the numpy residuals along random
     directions of all unknowns at once: every entry of the normal matrix and the gradient takes
@@ -477,19 +493,19 @@ def test_long_normal_matrix_against_directional_derivatives(part_frames, monkeyp
         assert b @ v == pytest.approx(r @ jvv, rel=1e-7)
 
 
-def test_a_reused_band_is_overwritten_everywhere(monkeypatch):
+def test_a_reused_band_is_overwritten_everywhere(monkeypatch, kernels):
     """The kernel zeroes the band's rows itself as it reaches them: a reused band full of NaN
     gives the normal matrix of a fresh one, to the bit, with parts and runs of frames."""
-    from demo2robot.correct import kernels, solver
+    from demo2robot.correct import arrays, solver
 
     monkeypatch.setattr(solver, "PART_FRAMES", 50)
     p = _long_problem(np.random.default_rng(6))
-    edges = solver._prepare(p)
+    edges = solver._prepare(p, kernels)
     V = solver._Vertices.of(State(p.hand, p.obj, p.grasp))
-    fresh = solver._accumulate(edges, V, kernels.NORMAL)
+    fresh = solver._accumulate(edges, V, arrays.NORMAL)
     assert fresh.band is not None
     garbage = np.full_like(fresh.band, np.nan)
-    reused = solver._accumulate(edges, V, kernels.NORMAL, None, garbage)
+    reused = solver._accumulate(edges, V, arrays.NORMAL, None, garbage)
     assert reused.band is garbage
     np.testing.assert_array_equal(reused.band, fresh.band)
     np.testing.assert_array_equal(reused.bx, fresh.bx)

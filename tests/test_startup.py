@@ -7,8 +7,8 @@ import sys
 
 #: the heavy libraries that the correction never needs; among them the parts of scipy that
 #: demo2robot used to import (each brings scipy._lib._util, with numpy.f2py and numpy.testing:
-#: a quarter of a second). scipy.linalg is left to numba: loading the first kernel imports it
-#: (numba.np.arraymath, for BLAS), so that only the imports are checked for it (below)
+#: a quarter of a second). scipy.linalg is imported when the solver first factors (LAPACK's
+#: banded Cholesky), so that only the imports are checked for it (below)
 HEAVY = (
     "scipy.spatial",
     "scipy.optimize",
@@ -50,14 +50,20 @@ def test_the_probe_sees_a_heavy_import():
     assert "gmr" in imported_by("import demo2robot.motion")
 
 
-def run_correct(out):
+def run_correct(out, jit_frames=None):
     """Python source that runs ``demo2robot correct`` on the bundled example into ``out`` and
-    fails unless it exits 0."""
+    fails unless it exits 0; with ``jit_frames``, the solver's ``JIT_FRAMES`` set to it first
+    (0: it takes numba's kernels whatever the length)."""
     from demo2robot.example import example_folder
 
     demo = example_folder()
+    jit = (
+        ""
+        if jit_frames is None
+        else (f"from demo2robot.correct import solver\nsolver.JIT_FRAMES = {jit_frames}\n")
+    )
     return (
-        "import sys\nfrom demo2robot.cli import main\n"
+        f"import sys\n{jit}from demo2robot.cli import main\n"
         f"sys.argv = ['demo2robot', 'correct', {str(demo / 'hand.tum')!r}, "
         f"{str(demo / 'object.tum')!r}, '-o', {str(out)!r}]\n"
         "try:\n    main()\nexcept SystemExit as stop:\n    assert not stop.code, stop.code\n"
@@ -69,9 +75,17 @@ def test_a_whole_correct_command_imports_nothing_heavy(tmp_path):
     assert (tmp_path / "out").is_dir()
 
 
+def test_a_short_correction_loads_no_numba(tmp_path):
+    """The bundled example (a few hundred stamps) is corrected by the numpy kernels: numba's
+    second of start-up would be most of the command's time; the probe sees numba otherwise."""
+    assert imported_by(run_correct(tmp_path / "numpy"), ("numba",)) == set()
+    assert imported_by(run_correct(tmp_path / "numba", jit_frames=0), ("numba",)) == {"numba"}
+
+
 def numba_cache_counts(out):
     """(cache hits, cache misses) of demo2robot's numba kernels in a fresh process that runs
-    ``demo2robot correct`` on the bundled example; a miss is a compilation."""
+    ``demo2robot correct`` on the bundled example with numba's kernels; a miss is a
+    compilation."""
     count = (
         "import json\n"
         "from numba.core.registry import CPUDispatcher\n"
@@ -84,7 +98,10 @@ def numba_cache_counts(out):
         "print(json.dumps([hits, misses]))"
     )
     stdout = subprocess.run(
-        [sys.executable, "-c", run_correct(out) + count], capture_output=True, text=True, check=True
+        [sys.executable, "-c", run_correct(out, jit_frames=0) + count],
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout
     return tuple(json.loads(stdout.strip().splitlines()[-1]))
 

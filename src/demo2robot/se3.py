@@ -26,8 +26,9 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
-#: Below this rotation angle (rad) the closed forms are replaced by their Taylor series.
-_SMALL_ANGLE = 1e-3
+#: Below this rotation angle (rad) the closed forms are replaced by their Taylor series, and
+#: the inverse Jacobian by its Bernoulli series.
+_SERIES_ANGLE = 0.3
 
 
 def hat(v: ArrayLike) -> FloatArray:
@@ -54,7 +55,7 @@ def hat(v: ArrayLike) -> FloatArray:
 
 
 def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
-    """Coefficients of the SO(3)/SE(3) series, safe at zero angle.
+    """Coefficients of the SO(3)/SE(3) series, accurate at every angle.
 
     Returns ``theta, a, b, c, d, e`` of shape ``(...)`` with
 
@@ -63,9 +64,13 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     * ``c = 1/t**2 - (1 + cos t) / (2 t sin t)``   (inverse Jacobian coefficient)
     * ``d = (t**2 + 2 cos t - 2) / (2 t**4)``
     * ``e = (2 t - 3 sin t + t cos t) / (2 t**5)``
+
+    Below ``_SERIES_ANGLE`` they are summed as their Taylor series up to the 8th power
+    (truncation below 1e-14 relative); above it the closed forms, whose cancellation grows as
+    the angle shrinks, keep at least 12 digits.
     """
     theta = np.linalg.norm(phi, axis=-1)
-    small = theta < _SMALL_ANGLE
+    small = theta < _SERIES_ANGLE
     t = np.where(small, 1.0, theta)
     t2 = t * t
     s, co = np.sin(t), np.cos(t)
@@ -75,21 +80,36 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     d = (t2 + 2.0 * co - 2.0) / (2.0 * t2 * t2)
     e = (2.0 * t - 3.0 * s + t * co) / (2.0 * t2 * t2 * t)
     if np.any(small):
-        z2 = theta * theta
-        a = np.where(small, 0.5 - z2 / 24.0, a)
-        b = np.where(small, 1.0 / 6.0 - z2 / 120.0, b)
-        d = np.where(small, 1.0 / 24.0 - z2 / 720.0, d)
-        e = np.where(small, 1.0 / 120.0 - z2 / 2520.0, e)
+        z = theta * theta
+        a = np.where(small, _series(z, _A_SERIES), a)
+        b = np.where(small, _series(z, _B_SERIES), b)
+        d = np.where(small, _series(z, _D_SERIES), d)
+        e = np.where(small, _series(z, _E_SERIES), e)
     return theta, a, b, c, d, e
+
+
+# Taylor coefficients in z = t^2 of the functions of _angle_coefficients
+_A_SERIES = (1.0 / 2.0, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0, 1.0 / 3628800.0)
+_B_SERIES = (1.0 / 6.0, -1.0 / 120.0, 1.0 / 5040.0, -1.0 / 362880.0, 1.0 / 39916800.0)
+_C_SERIES = (1.0 / 12.0, 1.0 / 720.0, 1.0 / 30240.0, 1.0 / 1209600.0, 1.0 / 47900160.0)
+_D_SERIES = (1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0, 1.0 / 479001600.0)
+_E_SERIES = (1.0 / 120.0, -1.0 / 2520.0, 1.0 / 120960.0, -1.0 / 9979200.0, 1.0 / 1245404160.0)
+
+
+def _series(z: FloatArray, coefficients: tuple[float, ...]) -> FloatArray:
+    """``sum_k coefficients[k] z^k`` by Horner's rule."""
+    out = np.full_like(z, coefficients[-1])
+    for k in coefficients[-2::-1]:
+        out = k + z * out
+    return out
 
 
 def _log_coefficient(theta: FloatArray) -> FloatArray:
     """``1/t^2 - (1 + cos t) / (2 t sin t)``, the coefficient of ``hat^2`` in ``V^-1``."""
-    small = theta < _SMALL_ANGLE
+    small = theta < _SERIES_ANGLE
     t = np.where(small, 1.0, theta)
     c = 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
-    z2 = theta * theta
-    return np.where(small, 1.0 / 12.0 + z2 / 720.0, c)
+    return np.where(small, _series(theta * theta, _C_SERIES), c)
 
 
 def cross3(p: FloatArray, q: FloatArray) -> FloatArray:
@@ -146,9 +166,6 @@ def ad(xi: ArrayLike) -> FloatArray:
     return out
 
 
-#: Below this rotation angle (rad) the inverse Jacobian is summed as a series (relative
-#: truncation error below 1e-12).
-_SERIES_ANGLE = 0.3
 # Jr^-1(xi) = sum_k B_k / k! (-ad xi)^k with the Bernoulli numbers B_k (B_1 = -1/2)
 _B2, _B4, _B6, _B8 = 1.0 / 12.0, -1.0 / 720.0, 1.0 / 30240.0, -1.0 / 1209600.0
 

@@ -25,13 +25,13 @@ import math
 import numpy as np
 from numba import njit
 
+from demo2robot.correct.arrays import COST, GRADIENT, NORMAL  # what accumulate computes
+
 #: Below this rotation angle (rad) the coefficients are summed as Taylor series up to the
 #: 8th power (truncation below 1e-14 relative); above it the closed forms, whose cancellation
 #: grows as the angle shrinks, keep at least 12 digits.
 SERIES_ANGLE = 0.3
 
-#: what :func:`accumulate` computes
-COST, GRADIENT, NORMAL = 0, 1, 2
 
 #: :func:`accumulate` takes the edges in runs of this many frames, kind by kind: the band's rows
 #: of a run (about 110 kB) stay in cache between the kinds

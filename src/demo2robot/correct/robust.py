@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from demo2robot.correct.problem import CorrectionProblem, UnaryEdges
-from demo2robot.correct.solver import SolverOptions, SolverSummary, State, compile_kernels, solve
+from demo2robot.correct.solver import SolverOptions, SolverSummary, State, kernels_for, solve
 from demo2robot.se3 import SE3
 
 FloatArray = NDArray[np.float64]
@@ -120,7 +120,8 @@ def solve_robust(
 ) -> RobustResult:
     """Minimise the graph with the robust kernel on its unary edges (see the module)."""
     opt = options or RobustOptions()
-    compile_kernels()  # once per process, before the clock: the summary times the solve
+    # numba's kernels, where they are taken, loaded before the clock: the summary times the solve
+    kernels_for((solver or SolverOptions()).kernels, problem.n_frames)
     t0 = time.perf_counter()
     n_hand = len(problem.hand_prior.index)
     current = np.ones(n_hand + len(problem.object_prior.index))

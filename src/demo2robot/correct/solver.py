@@ -8,7 +8,7 @@ banded with 17 sub-diagonals. The few grasp unknowns are eliminated by a Schur c
     [A  B] [x]   [a]
     [B' C] [g] = [c],   S = C - B' A^-1 B,  g = S^-1 (c - B' A^-1 a),  x = A^-1 (a - B g)
 
-with ``A`` factored by a banded Cholesky (:func:`kernels.band_cholesky`). Grasp ``s``
+with ``A`` factored by a banded Cholesky (:func:`arrays.band_cholesky`). Grasp ``s``
 couples only to its segment's frames, so its columns of ``L^-1 B`` are zero above the segment
 and decay below it: they are followed only as far as they are non-zero.
 
@@ -19,7 +19,9 @@ in the Schur complement.
 
 Levenberg–Marquardt damping (Marquardt's scaling of the diagonal) is added to the whole system
 before the elimination. Residuals, the exact Jacobians, the gradient and the Gauss–Newton
-blocks come from one compiled pass over the edges (:mod:`demo2robot.correct.kernels`). After
+blocks come from one pass over the edges, and the banded factor and its solves from the same
+kernels: numpy's and LAPACK's (:mod:`demo2robot.correct.arrays`), or numba's compiled ones
+(:mod:`demo2robot.correct.kernels`) where they pay for their start-up (:func:`kernels_for`). After
 ``SolverOptions.fresh_steps`` accepted steps the factor is reused while the steps keep their
 promise; the gradient stays exact, so this changes the way to the optimum, not the optimum.
 """
@@ -33,17 +35,19 @@ import itertools
 import logging
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import TypeVar
+from types import ModuleType
+from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from demo2robot.correct import kernels
+from demo2robot.correct import arrays
 from demo2robot.correct.problem import (
     ChainEdges,
     CorrectionProblem,
@@ -58,6 +62,9 @@ FloatArray = NDArray[np.float64]
 G = TypeVar("G", bound=np.generic)
 Item = TypeVar("Item")
 Result = TypeVar("Result")
+
+#: who computes the edges' terms and the banded factor (:attr:`SolverOptions.kernels`)
+Kernels = Literal["auto", "numpy", "numba"]
 
 #: sub-diagonals of the frame block of the normal equations (see module docstring)
 BANDWIDTH = 17
@@ -90,6 +97,12 @@ class SolverOptions:
         Threads that accumulate the edges side by side; None: one per CPU this process may
         use. The answer does not depend on it (the work is cut into the same parts either
         way); set 1 where processes already fill the CPUs (a cluster).
+    kernels : {"auto", "numpy", "numba"}
+        Who computes the edges' terms and the banded factor: numpy and LAPACK
+        (:mod:`demo2robot.correct.arrays`), or numba's compiled kernels
+        (:mod:`demo2robot.correct.kernels`), 3-4 times faster per iteration but most of a
+        second to import and load in each process. ``"auto"`` (:func:`kernels_for`) takes the compiled ones
+        for chains long enough to pay for loading them. The answers agree to rounding.
     """
 
     max_iterations: int = 50
@@ -100,10 +113,13 @@ class SolverOptions:
     min_diagonal: float = 1e-6
     fresh_steps: int = 2
     threads: int | None = None
+    kernels: Kernels = "auto"
 
     def __post_init__(self) -> None:
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
+        if self.kernels not in ("auto", "numpy", "numba"):
+            raise ValueError(f"kernels must be auto, numpy or numba, got {self.kernels!r}")
 
 
 @dataclass(frozen=True)
@@ -156,7 +172,9 @@ class State:
 
 @dataclass(frozen=True, eq=False)
 class _Edges:
-    """All edges of a problem as the contiguous arrays of :func:`kernels.accumulate`.
+    """All edges of a problem as the contiguous arrays of :func:`arrays.accumulate`, and the
+    kernels that take them (:mod:`demo2robot.correct.arrays` or
+    :mod:`demo2robot.correct.kernels`).
 
     Vertices are numbered ``0 .. n-1`` for the hand poses and ``n .. 2n-1`` for the object
     poses; grasps separately. Measurements are stored inverted, ``Z^-1``. Each kind of edge is
@@ -182,6 +200,7 @@ class _Edges:
     u_order: NDArray[np.intp]
     parts: tuple[_Part, ...]  # the frames in runs, each accumulated on its own
     cut: int | None  # the separator frame of a long chain (:func:`_separator`)
+    kernels: ModuleType
 
 
 def _contiguous(a: NDArray[np.float64]) -> FloatArray:
@@ -249,7 +268,7 @@ def _merged(a: NDArray[G], b: NDArray[G], where: NDArray[np.intp]) -> NDArray[G]
     return out
 
 
-def _prepare(problem: CorrectionProblem) -> _Edges:
+def _prepare(problem: CorrectionProblem, kernels: ModuleType) -> _Edges:
     n, k = problem.n_frames, problem.n_grasps
     hp, op = problem.hand_prior, problem.object_prior
     hs, os_ = problem.hand_smooth, problem.object_smooth
@@ -292,6 +311,7 @@ def _prepare(problem: CorrectionProblem) -> _Edges:
             n, np.where(u_vertex >= n, u_vertex - n, u_vertex), np.repeat(chain, 2), g_frame
         ),
         cut=_separator(n, g_frame, ge.segment[g_order], k),
+        kernels=kernels,
     )
 
 
@@ -320,7 +340,7 @@ class _Vertices:
             SE3(self.XR[:n], self.Xt[:n]), SE3(self.XR[n:], self.Xt[n:]), SE3(self.GR, self.Gt)
         )
 
-    def retract(self, dx: FloatArray, dg: FloatArray) -> _Vertices:
+    def retract(self, dx: FloatArray, dg: FloatArray, kernels: ModuleType) -> _Vertices:
         """``X . Exp(delta)`` for every vertex; ``dx`` is (n, 12) ``[hand, object]``, ``dg``
         (k, 6)."""
         XR, Xt = np.empty_like(self.XR), np.empty_like(self.Xt)
@@ -373,14 +393,15 @@ def _accumulate(
     pool: Executor | None = None,
     reuse: FloatArray | None = None,
 ) -> _Linearization:
-    """One pass of :func:`kernels.accumulate` over all edges, part by part (:class:`_Part`),
-    on ``pool``'s threads when given: the parts write into disjoint rows of the gradient and
-    the band, each into its own grasp blocks (summed after); the binary edges between parts
-    follow. ``reuse``: a band that is not needed any more, to hold the new one (its memory is
-    touched already, and two bands of a long demonstration are hundreds of MB). The kernel
-    zeroes each part's rows of the band as it reaches them."""
+    """One pass of the kernels' ``accumulate`` (:func:`arrays.accumulate`) over all edges,
+    part by part (:class:`_Part`), on ``pool``'s threads when given: the parts write into
+    disjoint rows of the gradient and the band, each into its own grasp blocks (summed after);
+    the binary edges between parts follow. ``reuse``: a band that is not needed any more, to
+    hold the new one (its memory is touched already, and two bands of a long demonstration are
+    hundreds of MB). The kernel zeroes each part's rows of the band as it reaches them."""
     n, k, mg = edges.n, edges.k, len(edges.g_frame)
-    normal = mode == kernels.NORMAL
+    normal = mode == arrays.NORMAL
+    kernels = edges.kernels
     bx = _zeros((n, _BLOCK))
     shape = (n * _BLOCK, BANDWIDTH + 1) if normal else (0, BANDWIDTH + 1)
     band = reuse if reuse is not None and normal and reuse.shape == shape else np.empty(shape)
@@ -428,14 +449,18 @@ def _accumulate(
     return _Linearization(cost, bx, bg.sum(axis=0))
 
 
-def evaluate_cost(problem: CorrectionProblem, state: State) -> float:
+def evaluate_cost(problem: CorrectionProblem, state: State, kernels: Kernels = "auto") -> float:
     """``1/2 sum |L e|^2`` over all edges."""
-    return _accumulate(_prepare(problem), _Vertices.of(state), kernels.COST).cost
+    edges = _prepare(problem, kernels_for(kernels, problem.n_frames))
+    return _accumulate(edges, _Vertices.of(state), arrays.COST).cost
 
 
-def linearize(problem: CorrectionProblem, state: State) -> _Linearization:
+def linearize(
+    problem: CorrectionProblem, state: State, kernels: Kernels = "auto"
+) -> _Linearization:
     """Cost, exact gradient and Gauss–Newton normal matrix ``J'J`` at ``state``."""
-    return _accumulate(_prepare(problem), _Vertices.of(state), kernels.NORMAL)
+    edges = _prepare(problem, kernels_for(kernels, problem.n_frames))
+    return _accumulate(edges, _Vertices.of(state), arrays.NORMAL)
 
 
 def _per_vertex(x: FloatArray) -> FloatArray:
@@ -452,7 +477,7 @@ _TAIL_TOLERANCE = 1e-17
 SPLIT_FRAMES = 4096
 
 
-def _forward_local(L: FloatArray, rhs: FloatArray, r0: int) -> FloatArray:
+def _forward_local(kernels: ModuleType, L: FloatArray, rhs: FloatArray, r0: int) -> FloatArray:
     """Solve ``L y = b`` for ``b`` zero outside rows ``[r0, r0 + len(rhs))``.
 
     ``y`` is zero above ``r0``; below the support of ``b`` it follows the homogeneous
@@ -482,6 +507,7 @@ class _Side:
     hi: int
     reverse: bool
     L: FloatArray
+    kernels: ModuleType
     pieces: list[tuple[int, int, FloatArray]] = field(default_factory=list)
 
     def rows(self, b: FloatArray) -> FloatArray:
@@ -499,12 +525,12 @@ class _Side:
     def forward(self, b: FloatArray) -> FloatArray:
         """``w = L^-1 b`` for the side's rows of ``b``."""
         w = np.empty((self.L.shape[0], 1))
-        kernels.band_forward(self.L, self.rows(b).reshape(-1, 1), w, 0.0)
+        self.kernels.band_forward(self.L, self.rows(b).reshape(-1, 1), w, 0.0)
         return w[:, 0]
 
     def backward(self, w: FloatArray, out: FloatArray) -> None:
         """``x = L^-T w`` into the side's rows of ``out`` (in the unknowns' order)."""
-        kernels.band_backward(self.L, w)
+        self.kernels.band_backward(self.L, w)
         out[self.lo : self.hi] = w[::-1] if self.reverse else w
 
 
@@ -550,6 +576,7 @@ class _Factor:
     grasp: NDArray[np.intp]  # (blocks,)
     row: NDArray[np.intp]  # (blocks,)
     S_factor: FloatArray | None  # (6 blocks, kd + 1) the band of the Cholesky factor of S
+    kernels: ModuleType
     pool: Executor | None = None
 
     def _each(self, fn: Callable[[int], Result]) -> list[Result]:
@@ -574,8 +601,8 @@ class _Factor:
             for p, r0, Wp in side.pieces:
                 rhs[p] -= Wp.T @ w[r0 : r0 + len(Wp)]
         y = np.empty((rhs.size, 1))
-        kernels.band_forward(self.S_factor, rhs.reshape(-1, 1), y, 0.0)
-        kernels.band_backward(self.S_factor, y[:, 0])
+        self.kernels.band_forward(self.S_factor, rhs.reshape(-1, 1), y, 0.0)
+        self.kernels.band_backward(self.S_factor, y[:, 0])
         g = y.reshape(-1, 6)
         for side, w in zip(self.sides, ws, strict=True):
             for p, r0, Wp in side.pieces:
@@ -621,9 +648,10 @@ def _factorize(
         lin.band = None
     N = n * _BLOCK
     cut = edges.cut
+    kernels = edges.kernels
     grasps = [(int(edges.g_first[s]), s) for s in range(k)]  # (first frame, grasp)
     if cut is None:
-        sides = [_Side(0, N, False, band)]
+        sides = [_Side(0, N, False, band, kernels)]
         C = lin.C
         blocks = [(first * _BLOCK, s, -1) for first, s in grasps]  # (position, grasp, row)
     else:
@@ -643,7 +671,10 @@ def _factorize(
             own[np.arange(e, _BLOCK), np.arange(_BLOCK - e)] = band[r : r + _BLOCK - e, e]
         own = np.tril(own) + np.tril(own, -1).T
         C = np.concatenate([lin.C, [own[:6, :6], own[6:, 6:]]])
-        sides = [_Side(0, r, False, band[:r]), _Side(r + _BLOCK, N, True, band[r + _BLOCK :])]
+        sides = [
+            _Side(0, r, False, band[:r], kernels),
+            _Side(r + _BLOCK, N, True, band[r + _BLOCK :], kernels),
+        ]
         blocks = [(first * _BLOCK, s, -1) for first, s in grasps]
         blocks += [(r, k, r), (r + 6, k + 1, r + 6)]  # the separator's hand and object
     order = sorted(range(len(blocks)), key=lambda p: blocks[p][0])
@@ -666,11 +697,11 @@ def _factorize(
             rows = np.zeros((last + 1 - first, _BLOCK, 6))
             rows[frames - first] = B[sel]
             r0, local = side.local(rows.reshape(-1, 6), first * _BLOCK)
-            side.pieces.append((int(rank[s]), r0, _forward_local(side.L, local, r0)))
+            side.pieces.append((int(rank[s]), r0, _forward_local(kernels, side.L, local, r0)))
         if cut is not None:
             at = up if not side.reverse else down
             r0, local = side.local(at, r - BANDWIDTH if not side.reverse else r + _BLOCK)
-            Wsep = _forward_local(side.L, local, r0)
+            Wsep = _forward_local(kernels, side.L, local, r0)
             side.pieces.append((int(rank[k]), r0, Wsep[:, :6].copy()))
             side.pieces.append((int(rank[k + 1]), r0, Wsep[:, 6:].copy()))
 
@@ -678,14 +709,14 @@ def _factorize(
     grasp = np.array([blocks[p][1] if blocks[p][2] < 0 else -1 for p in order], np.intp)
     row = np.array([blocks[p][2] for p in order], np.intp)
     if len(blocks) == 0:
-        return _Factor(n, band, sides, grasp, row, None, pool)
+        return _Factor(n, band, sides, grasp, row, None, kernels, pool)
     C = C[order]
     C = C + lam * np.maximum(np.einsum("kii->ki", C), min_diagonal)[:, :, None] * np.eye(6)
     S = _schur(sides, C)
     info = kernels.band_cholesky(S)
     if info != 0:
         raise np.linalg.LinAlgError(f"Schur complement not positive definite (row {info})")
-    return _Factor(n, band, sides, grasp, row, S, pool)
+    return _Factor(n, band, sides, grasp, row, S, kernels, pool)
 
 
 #: (row, column) of the 36 entries of a 6 x 6 block, and the lower triangle's 21
@@ -695,7 +726,7 @@ _LOWER = _A >= _B
 
 def _schur(sides: list[_Side], C: FloatArray) -> FloatArray:
     """The Schur complement ``S = C - W'W`` of the blocks (``C`` in their order) as a band,
-    in the storage of :func:`kernels.band_cholesky`.
+    in the storage of :func:`arrays.band_cholesky`.
 
     Two blocks are coupled only where their columns of ``W`` overlap in a side, and a block's
     columns run from its first row there to where they have decayed: in the order of their
@@ -744,10 +775,13 @@ def solve_normal_equations(
 
 @functools.cache
 def compile_kernels() -> float:
-    """Compile (or load from numba's cache) every kernel the solver calls, once per process,
-    on a three-frame graph with one grasp. :func:`solve` calls it before its clock starts, so
-    that its summary times the solve; returns the seconds it took."""
+    """Import numba's kernels (:mod:`demo2robot.correct.kernels`) and compile them (or load
+    them from numba's cache), once per process, on a three-frame graph with one grasp.
+    :func:`solve` calls it before its clock starts where it takes them (:func:`kernels_for`),
+    so that its summary times the solve; returns the seconds it took."""
     t0 = time.perf_counter()
+    from demo2robot.correct import kernels
+
     X = SE3.exp(np.full((3, 6), 0.01))
     info = np.broadcast_to(np.eye(6), (3, 6, 6)).copy()
     frames = np.arange(3)
@@ -761,13 +795,13 @@ def compile_kernels() -> float:
         object_smooth=ChainEdges(SE3.identity(2), info[:2]),
         grasp_edges=GraspEdges(frames, np.zeros(3, np.intp), info),
     )
-    edges = _prepare(problem)
+    edges = _prepare(problem, kernels)
     V = _Vertices.of(State(problem.hand, problem.obj, problem.grasp))
-    _accumulate(edges, V, kernels.COST)
-    _accumulate(edges, V, kernels.GRADIENT)
-    lin = _accumulate(edges, V, kernels.NORMAL)
+    _accumulate(edges, V, arrays.COST)
+    _accumulate(edges, V, arrays.GRADIENT)
+    lin = _accumulate(edges, V, arrays.NORMAL)
     dx, dg = _factorize(edges, lin, 0.0, 1e-6, consume=True).solve(lin.bx, lin.bg)
-    V.retract(dx, dg)
+    V.retract(dx, dg, kernels)
     kernels.band_reverse(np.zeros((2, BANDWIDTH + 1)))  # used by long chains' lower sides
     seconds = time.perf_counter() - t0
     # over a second means compiled rather than loaded: worth saying, it happens once
@@ -777,6 +811,28 @@ def compile_kernels() -> float:
         seconds,
     )
     return seconds
+
+
+#: from this many frames on, ``kernels="auto"`` takes numba's kernels: the default (robust)
+#: solve saves more than loading them costs a process
+#: (``benchmarks/bench_kernels.py`` measures the break-even: between 5 000 and 10 000 frames
+#: on 2 cores, where numba's kernels take 0.7 s to load and are 3-4 times faster per solve)
+JIT_FRAMES = 7_000
+
+
+def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
+    """The kernels a solve of ``n_frames`` frames takes (:attr:`SolverOptions.kernels`), loaded.
+
+    ``"auto"``: numba's from :data:`JIT_FRAMES` frames on, numpy's below. The choice depends
+    on the problem only, not on what this process has loaded before, so that a problem is
+    solved with the same sums in any process (the kernels' answers differ by rounding).
+    """
+    if choice == "auto":
+        choice = "numba" if n_frames >= JIT_FRAMES else "numpy"
+    if choice == "numpy":
+        return arrays
+    compile_kernels()
+    return sys.modules["demo2robot.correct.kernels"]
 
 
 #: ``reweight(hand, obj)``: new weights of the unary edges (hand edges, then object edges) at
@@ -808,12 +864,12 @@ def solve(
     summary : SolverSummary
     """
     opt = options or SolverOptions()
-    compile_kernels()
+    kernels = kernels_for(opt.kernels, problem.n_frames)  # loaded before the clock starts
     # numpy's few products here are small; OpenBLAS's threads would spin after each, taking
     # the CPUs from the solver's own threads (measured: 0.36-0.43 s instead of 0.29 s at 10 000
     # frames on 2 cores, with twice the CPU time)
     with _threads(opt.threads) as pool, threadpool_limits(limits=1, user_api="blas"):
-        return _solve(problem, opt, reweight, pool)
+        return _solve(problem, opt, reweight, pool, kernels)
 
 
 def usable_cpus() -> int:
@@ -835,10 +891,14 @@ def _threads(threads: int | None) -> Iterator[Executor | None]:
 
 
 def _solve(
-    problem: CorrectionProblem, opt: SolverOptions, reweight: Reweight | None, pool: Executor | None
+    problem: CorrectionProblem,
+    opt: SolverOptions,
+    reweight: Reweight | None,
+    pool: Executor | None,
+    kernels: ModuleType,
 ) -> tuple[State, SolverSummary]:
     t0 = time.perf_counter()
-    edges = _prepare(problem)
+    edges = _prepare(problem, kernels)
     base_L = edges.u_L
 
     def reweighted(X: _Vertices) -> _Edges | None:
@@ -854,7 +914,7 @@ def _solve(
 
     V = _Vertices.of(State(problem.hand, problem.obj, problem.grasp))
     edges = reweighted(V) or edges  # the weights of the start (its values need not fit)
-    lin = _accumulate(edges, V, kernels.NORMAL, pool)  # at V; the normal matrix only when fresh
+    lin = _accumulate(edges, V, arrays.NORMAL, pool)  # at V; the normal matrix only when fresh
     costs = [lin.cost]
     lam = opt.initial_lambda
     iterations = accepted = 0
@@ -873,7 +933,7 @@ def _solve(
         iterations += 1
         if fresh or factor is None:
             if lin.band is None:
-                lin = _accumulate(edges, V, kernels.NORMAL, pool, spent())
+                lin = _accumulate(edges, V, arrays.NORMAL, pool, spent())
             try:
                 factor = _factorize(edges, lin, lam, opt.min_diagonal, consume=True, pool=pool)
             except np.linalg.LinAlgError:
@@ -888,13 +948,13 @@ def _solve(
         if predicted <= opt.relative_tolerance * lin.cost:
             converged = True
             break
-        Vc = V.retract(dx, dg)
+        Vc = V.retract(dx, dg, kernels)
         # most steps are accepted: the trial brings its gradient, and its normal matrix when
         # a fresh factor will follow in any case
         if accepted + 1 < opt.fresh_steps:  # a fresh factor follows in any case
-            trial = _accumulate(edges, Vc, kernels.NORMAL, pool, spent())
+            trial = _accumulate(edges, Vc, arrays.NORMAL, pool, spent())
         else:
-            trial = _accumulate(edges, Vc, kernels.GRADIENT, pool)
+            trial = _accumulate(edges, Vc, arrays.GRADIENT, pool)
         cost = trial.cost
         log.debug(
             "LM %d: cost %.9g -> %.9g (lambda %.3g, %s normal matrix)",
@@ -915,7 +975,7 @@ def _solve(
             if changed is not None:  # the cost is another function now: linearise it here
                 edges = changed
                 old = lin.band if lin.band is not None else spent()
-                lin = _accumulate(edges, V, kernels.NORMAL, pool, old)
+                lin = _accumulate(edges, V, arrays.NORMAL, pool, old)
                 costs.append(lin.cost)
                 fresh = True
                 continue
