@@ -126,7 +126,7 @@ def _cross_rows(K: FloatArray, t: FloatArray) -> FloatArray:
 def _minus(J: FloatArray, R: FloatArray, t: FloatArray) -> FloatArray:
     """``-J Ad(T^-1)`` for ``T = (R, t)``: ``[-J1 R', (J1 R') hat(t) - J2 R']``; row by row
     of ``k = J1 R'``, ``(J1 R') hat(t)`` is ``k x t``."""
-    Rt = R.transpose(0, 2, 1)
+    Rt = np.ascontiguousarray(R.transpose(0, 2, 1))  # a transposed operand is 3 times slower
     K = np.matmul(J[:, :, :3], Rt)
     out = np.empty_like(J)
     np.negative(K, out=out[:, :, :3])
@@ -149,15 +149,17 @@ def _atb(A: FloatArray, B: FloatArray) -> FloatArray:
 
 
 def _add(target: FloatArray, index: NDArray[np.intp], values: FloatArray) -> None:
-    """``target[index] += values``, repeated indices summed; a run of consecutive indices as a
-    slice."""
+    """``target[index] += values``, repeated indices summed; evenly spaced indices (a chain's
+    frames, one of the two vertices of each) as a slice, which is several times faster."""
     m = len(index)
     if m == 0:
         return
     first, last = int(index[0]), int(index[-1])
-    if last - first == m - 1 and (m < 3 or bool(np.all(np.diff(index) == 1))):
-        target[first : last + 1] += values
-    elif bool(np.all(index[1:] > index[:-1])):
+    step = (last - first) // (m - 1) if m > 1 else 1
+    steps = np.diff(index)
+    if step > 0 and bool(np.all(steps == step)):
+        target[first : last + 1 : step] += values
+    elif bool(np.all(steps > 0)):
         target[index] += values
     else:
         np.add.at(target, index, values)

@@ -101,8 +101,9 @@ class SolverOptions:
         Who computes the edges' terms and the banded factor: numpy and LAPACK
         (:mod:`demo2robot.correct.arrays`), or numba's compiled kernels
         (:mod:`demo2robot.correct.kernels`), 3-4 times faster per iteration but most of a
-        second to import and load in each process. ``"auto"`` (:func:`kernels_for`) takes the compiled ones
-        for chains long enough to pay for loading them. The answers agree to rounding.
+        second to import and load in each process. ``"auto"`` (:func:`kernels_for`) takes the
+        compiled ones for chains long enough to pay for loading them. The answers agree to
+        rounding.
     """
 
     max_iterations: int = 50
