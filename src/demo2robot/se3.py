@@ -71,6 +71,14 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     """
     theta = np.linalg.norm(phi, axis=-1)
     small = theta < _SERIES_ANGLE
+    z = theta * theta
+    if small.all():  # the common case of small errors and steps: the series alone
+        return tuple(
+            [
+                theta,
+                *(_series(z, k) for k in (_A_SERIES, _B_SERIES, _C_SERIES, _D_SERIES, _E_SERIES)),
+            ]
+        )
     t = np.where(small, 1.0, theta)
     t2 = t * t
     s, co = np.sin(t), np.cos(t)
@@ -79,8 +87,7 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     c = _log_coefficient(theta)
     d = (t2 + 2.0 * co - 2.0) / (2.0 * t2 * t2)
     e = (2.0 * t - 3.0 * s + t * co) / (2.0 * t2 * t2 * t)
-    if np.any(small):
-        z = theta * theta
+    if small.any():
         a = np.where(small, _series(z, _A_SERIES), a)
         b = np.where(small, _series(z, _B_SERIES), b)
         d = np.where(small, _series(z, _D_SERIES), d)
@@ -107,6 +114,8 @@ def _series(z: FloatArray, coefficients: tuple[float, ...]) -> FloatArray:
 def _log_coefficient(theta: FloatArray) -> FloatArray:
     """``1/t^2 - (1 + cos t) / (2 t sin t)``, the coefficient of ``hat^2`` in ``V^-1``."""
     small = theta < _SERIES_ANGLE
+    if small.all():
+        return _series(theta * theta, _C_SERIES)
     t = np.where(small, 1.0, theta)
     c = 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
     return np.where(small, _series(theta * theta, _C_SERIES), c)

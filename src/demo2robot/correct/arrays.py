@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from demo2robot.se3 import SE3, _angle_coefficients
+from demo2robot.se3 import SE3, _angle_coefficients, hat
 
 FloatArray = NDArray[np.float64]
 
@@ -56,7 +56,7 @@ def _rows(v: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 def _jacobian(L: FloatArray, e: FloatArray) -> FloatArray:
     """``J = L Jr^-1(e)`` for errors ``e`` (m, 6): with ``Jr^-1 = [[K, -K Q K], [0, K]]``,
-    ``J = [L1 K, L2 K - L1 K Q K]`` for the column halves ``L1, L2`` of ``L``.
+    built as a stack and multiplied by ``L``.
 
     ``K = I + P/2 + c P^2`` (``P = hat(phi)``, ``P^2 = phi phi' - theta^2 I``), and with
     ``s = phi . rho`` and ``w = phi x rho``: ``Q = -hat(rho)/2 + b (rho phi' + phi rho' - 2 s I
@@ -90,10 +90,11 @@ def _jacobian(L: FloatArray, e: FloatArray) -> FloatArray:
                 + d * (p[i] * w[j] - w[i] * p[j])
                 - es2 * pp
             )
-    L1 = L[:, :, :3]
-    J = np.empty((m, 6, 6))
-    np.matmul(L1, K, out=J[:, :, :3])
-    J[:, :, 3:] = np.matmul(L[:, :, 3:], K) - np.matmul(L1, np.matmul(np.matmul(K, Q), K))
+    Jinv = np.zeros((m, 6, 6))
+    Jinv[:, :3, :3] = K
+    Jinv[:, 3:, 3:] = K
+    Jinv[:, :3, 3:] = -np.matmul(np.matmul(K, Q), K)
+    J = np.matmul(L, Jinv)  # one product of contiguous stacks: faster than four of the blocks
     return J
 
 
@@ -109,29 +110,19 @@ def _derivatives(L: FloatArray, e: FloatArray, r: FloatArray) -> tuple[FloatArra
     """The whitened Jacobians ``J = L Jr^-1(e)`` with respect to the error poses, and
     ``g = J' r``."""
     J = _jacobian(L, e)
-    return J, np.matmul(J.transpose(0, 2, 1), r[:, :, None])[:, :, 0]
-
-
-def _cross_rows(K: FloatArray, t: FloatArray) -> FloatArray:
-    """``K[q, i] x t[q]`` for every row ``i`` of every ``K[q]`` (m, 6, 3)."""
-    out = np.empty_like(K)
-    t0, t1, t2 = (t[:, None, i] for i in range(3))
-    k0, k1, k2 = K[:, :, 0], K[:, :, 1], K[:, :, 2]
-    out[:, :, 0] = k1 * t2 - k2 * t1
-    out[:, :, 1] = k2 * t0 - k0 * t2
-    out[:, :, 2] = k0 * t1 - k1 * t0
-    return out
+    return J, np.matmul(r[:, None, :], J)[:, 0]  # g' = r' J: no transposed operand
 
 
 def _minus(J: FloatArray, R: FloatArray, t: FloatArray) -> FloatArray:
-    """``-J Ad(T^-1)`` for ``T = (R, t)``: ``[-J1 R', (J1 R') hat(t) - J2 R']``; row by row
-    of ``k = J1 R'``, ``(J1 R') hat(t)`` is ``k x t``."""
-    Rt = np.ascontiguousarray(R.transpose(0, 2, 1))  # a transposed operand is 3 times slower
-    K = np.matmul(J[:, :, :3], Rt)
-    out = np.empty_like(J)
-    np.negative(K, out=out[:, :, :3])
-    out[:, :, 3:] = _cross_rows(K, t) - np.matmul(J[:, :, 3:], Rt)
-    return out
+    """``-J Ad(T^-1)`` for ``T = (R, t)``, with ``Ad(T^-1) = [[R', -R' hat(t)], [0, R']]``
+    built as a stack (one product of contiguous stacks is faster than those of the blocks)."""
+    Rt = R.transpose(0, 2, 1)
+    ad = np.zeros(J.shape)
+    ad[:, :3, :3] = Rt
+    ad[:, 3:, 3:] = Rt
+    ad[:, :3, 3:] = np.matmul(Rt, hat(t))
+    ad[:, :3, 3:] *= -1.0
+    return -np.matmul(J, ad)
 
 
 def _first_gradient(R: FloatArray, t: FloatArray, g: FloatArray) -> FloatArray:
@@ -208,18 +199,23 @@ def accumulate(
     """:func:`demo2robot.correct.kernels.accumulate`, each kind of edge as one stack.
 
     The normal matrix's blocks are summed per frame (:data:`_GATHER`'s five 6 x 6 blocks) and
-    then added into the band's rows of the frames the edges reach.
+    then written into the band's rows of the frames ``[lo, hi)`` (the edges of a part, which
+    reach no frame outside it), or added into the rows of the frames the edges reach (where
+    ``lo == hi``: the edges between two parts).
     """
     n = XR.shape[0] // 2
     normal = mode == NORMAL
-    if normal and lo < hi:
-        band[_BLOCK * lo : _BLOCK * hi] = 0.0
     reached = [u_vertex % n, b_vertex % n, b_vertex % n + 1, g_frame]
     reached = [f for f in reached if len(f)]
     if not reached:
+        if normal:
+            band[_BLOCK * lo : _BLOCK * hi] = 0.0
         return 0.0
-    f0 = min(int(f[0]) for f in reached)
-    f1 = max(int(f[-1]) for f in reached) + 1
+    # the rows of the frames [lo, hi) are written, the others (the edges between two parts)
+    # added to
+    own_rows = lo < hi
+    f0 = lo if own_rows else min(int(f[0]) for f in reached)
+    f1 = hi if own_rows else max(int(f[-1]) for f in reached) + 1
     frames = f1 - f0 if normal else 0
     # the blocks of a frame's hand or object (at 2 f + side), of its object-hand coupling,
     # and of the next frame's hand or object coupling to it (at 2 f + side)
@@ -283,7 +279,10 @@ def accumulate(
         flat[:, 108:180] = nxt.reshape(frames, 72)
         rows = flat[:, _GATHER].reshape(-1, _KD + 1)
         end = min(len(band), _BLOCK * f1)
-        band[_BLOCK * f0 : end] += rows[: end - _BLOCK * f0]
+        if own_rows:
+            band[_BLOCK * f0 : end] = rows[: end - _BLOCK * f0]
+        else:
+            band[_BLOCK * f0 : end] += rows[: end - _BLOCK * f0]
     return cost
 
 
