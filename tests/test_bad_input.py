@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 import trimesh
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.example import example_folder

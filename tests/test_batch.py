@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from demo2robot.batch import BatchOptions, correct_unit, find_tasks, read_task_file, run_batch
 from demo2robot.cli import app

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.example import example_folder
@@ -200,3 +200,37 @@ def test_demonstrate_writes_n_demonstrations_of_one_object(tmp_path):
     too_long = invoke("demonstrate", "--task", "door", "--hand-gap", 9, "-o", tmp_path / "g")
     assert too_long.exit_code == 2 and "--hand-gap 9 s does not fit seed 0" in too_long.output
     assert not (tmp_path / "g").exists()
+
+
+def test_no_arguments_print_the_help_on_stdout_and_exit_2():
+    r = runner.invoke(app, [], prog_name="demo2robot")
+    assert r.exit_code == 2 and r.stderr == ""
+    assert r.stdout.startswith("Usage: demo2robot [OPTIONS] COMMAND [ARGS]...")
+
+
+def test_tab_completion_is_shown_installed_and_answered(tmp_path, monkeypatch):
+    from demo2robot import clicompletion
+
+    def completion(shell, *args):
+        monkeypatch.setattr(clicompletion, "current_shell", lambda: shell)
+        return runner.invoke(app, list(args), prog_name="demo2robot")
+
+    r = completion("zsh", "--show-completion")
+    assert r.exit_code == 0 and r.stdout.startswith("#compdef demo2robot"), r.output
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for _ in range(2):  # installed again: the start-up file is not added to twice
+        r = completion("bash", "--install-completion")
+        assert r.exit_code == 0 and "bash completion installed" in r.stdout, r.output
+    script = tmp_path / ".bash_completions" / "demo2robot.sh"
+    assert "_DEMO2ROBOT_COMPLETE=bash_complete" in script.read_text()
+    assert (tmp_path / ".bashrc").read_text() == f"source '{script}'\n"
+    r = completion("tcsh", "--show-completion")
+    assert r.exit_code == 1 and r.stderr == "Shell tcsh is not supported.\n"
+    # what the installed script asks at a tab
+    env = {
+        "_DEMO2ROBOT_COMPLETE": "bash_complete",
+        "COMP_WORDS": "demo2robot cor",
+        "COMP_CWORD": "1",
+    }
+    r = runner.invoke(app, [], prog_name="demo2robot", env=env)
+    assert r.stdout.split() == ["plain,correct"]

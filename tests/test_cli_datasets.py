@@ -5,8 +5,8 @@ bad input ends with one line, exit code 2 and nothing written."""
 import json
 import pickle
 
+from click.testing import CliRunner
 from test_dataset_ho3d import write_sequence
-from typer.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.io.tum import read_trajectory

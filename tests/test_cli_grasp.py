@@ -4,9 +4,9 @@ import json
 
 import numpy as np
 import trimesh
+from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 from test_grasp import gripper_clear_of_box
-from typer.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.io import write_segments_csv, write_tum

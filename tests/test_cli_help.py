@@ -1,39 +1,46 @@
 """``demo2robot --help`` and every command's, rendered as a user sees them at 60 and 120
 columns: paragraphs wrapped by the terminal, not where the source was; positional arguments in
-capitals; no ``<bool>`` placeholders; the README's commands the app's, in the same panels and
-order; every example a runnable command line of its command."""
+capitals; no placeholders for flags and counters; the README's commands the app's, in the same
+panels and order; every example a runnable command line of its command."""
 
 import itertools
 import re
 import shlex
 from pathlib import Path
 
+import click
 import pytest
-import typer
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.clihelp import EXAMPLES, ORDER, PANELS
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parents[1]
-GROUP = typer.main.get_command(app)
-COMMANDS = sorted(GROUP.commands)  # type: ignore[attr-defined]
+GROUP = app
+COMMANDS = sorted(GROUP.commands)
 #: options of the app itself, allowed before a command's name
 GLOBAL = {"--verbose", "-v", "--reproducible", "--version"}
 
 
 def render(args, width):
-    r = runner.invoke(app, [*args, "--help"], env={"COLUMNS": str(width), "TERMINAL_WIDTH": ""})
+    r = runner.invoke(app, [*args, "--help"], env={"COLUMNS": str(width)})
     assert r.exit_code == 0, r.output
     return r.stdout
 
 
 def prose(text):
-    """The help's lines outside the panels (boxes drawn with │ and ╭ ╰), stripped."""
-    return [
-        line.strip() for line in text.splitlines() if not line.lstrip().startswith(("│", "╭", "╰"))
-    ]
+    """The help's lines outside the panels and other sections (a heading at the margin such as
+    ``Options:``, its rows up to the next blank line), stripped."""
+    out, in_section = [], False
+    for line in text.splitlines():
+        if re.match(r"\S.*:$", line):
+            in_section = True
+        elif not line.strip():
+            in_section = False
+        if not in_section:
+            out.append(line.strip())
+    return out
 
 
 def paragraphs(lines):
@@ -53,7 +60,7 @@ def paragraphs(lines):
 @pytest.mark.parametrize("command", [[], *[[c] for c in COMMANDS]])
 def test_help_paragraphs_wrap_at_the_terminal_width(command, width):
     text = render(command, width)
-    assert "<bool>" not in text
+    assert "<bool>" not in text and "BOOLEAN" not in text
     body = prose(text)
     usable = width - 2  # the help's own margin
     for block in paragraphs(body):
@@ -71,8 +78,8 @@ def test_the_command_summaries_are_one_line_of_source():
     line breaks are joined: rendered at 200 columns it stands on one line of the list."""
     text = render([], 200)
     for name in COMMANDS:
-        (row,) = [line for line in text.splitlines() if re.match(rf"│ {re.escape(name)}\s", line)]
-        summary = GROUP.commands[name].help.split("\n\n")[0]  # type: ignore[attr-defined]
+        (row,) = [line for line in text.splitlines() if re.match(rf"  {re.escape(name)}\s", line)]
+        summary = GROUP.commands[name].help.split("\n\n")[0]
         assert " ".join(summary.split()) in " ".join(row.split()), name
 
 
@@ -97,7 +104,7 @@ def readme_commands():
         elif line.startswith("demo2robot "):
             words = line.split()
             name = next(w for w in words[1:] if not w.startswith("-"))
-            if name in GROUP.commands:  # type: ignore[attr-defined]
+            if name in GROUP.commands:
                 out.append((panel, name))
             else:
                 out.append((panel, f"unknown:{name}"))
@@ -119,16 +126,31 @@ def test_the_readme_lists_every_command_in_the_helps_panels_and_order():
 def test_the_help_lists_the_commands_in_panels_in_order():
     text = render([], 120)
     for panel, names in PANELS.items():
-        assert panel in text
-        section = text.split(panel, 1)[1].split("╰", 1)[0]
-        rows = [re.match(r"│ ([a-z-]+)\s", line) for line in section.splitlines()]
+        assert f"\n{panel}:\n" in text
+        section = text.split(f"\n{panel}:\n", 1)[1].split("\n\n", 1)[0]
+        rows = [re.match(r"  ([a-z-]+)\s", line) for line in section.splitlines()]
         shown = [m.group(1) for m in rows if m]
         assert shown == [n for n in names if n in COMMANDS]
     assert set(ORDER) >= set(COMMANDS)
 
 
+@pytest.mark.parametrize("name", [None, *COMMANDS])
+def test_flags_and_counters_show_no_value_placeholder(name):
+    command = GROUP if name is None else GROUP.commands[name]
+    ctx = click.Context(command, info_name=name or "demo2robot")
+    checked = 0
+    for param in command.get_params(ctx):
+        if isinstance(param, click.Option) and (param.is_flag or param.count):
+            record = param.get_help_record(ctx)
+            assert record is not None
+            shown = record[0].replace(",", " ").replace(" / ", " ").split()
+            assert sorted(shown) == sorted(param.opts + param.secondary_opts), record
+            checked += 1
+    assert checked  # --help at least
+
+
 def options_of(name):
-    command = GROUP.commands[name]  # type: ignore[attr-defined]
+    command = GROUP.commands[name]
     opts = set()
     for param in command.params:
         opts.update(getattr(param, "opts", []))

@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 from test_arm import ARM6_VELOCITY, arm6_tool0, dh_flange, write_mjcf, write_urdf
-from typer.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.grasp.gripper import parse_gripper

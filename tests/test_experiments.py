@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from test_view import dh_link7, nodes, recording, same_rotation_wxyz, self_contained, updates
-from typer.testing import CliRunner
 
 from demo2robot import experiments
 from demo2robot.cli import app

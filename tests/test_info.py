@@ -130,7 +130,7 @@ def test_files_describe_cannot_read_raise_as_reading_does(tmp_path):
 
 
 def test_the_info_command_prints_json_lines_and_refuses_a_bad_file_before_printing(tmp_path):
-    from typer.testing import CliRunner
+    from click.testing import CliRunner
 
     from demo2robot.cli import app
 

@@ -3,8 +3,8 @@ demonstrations each, generate for the object standing elsewhere, compare with th
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
-from typer.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.evaluation import door_arc_check

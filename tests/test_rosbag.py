@@ -5,12 +5,12 @@ exported and read back."""
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from typer.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.io import read_trajectory

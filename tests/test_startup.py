@@ -42,7 +42,8 @@ def test_the_correction_imports_nothing_heavy():
 
 
 def test_the_cli_imports_not_even_numpy_before_a_command_runs():
-    assert imported_by("from demo2robot.cli import app", (*HEAVY, "numpy", "numba")) == set()
+    watched = (*HEAVY, "numpy", "numba", "typer", "pydantic", "rich")
+    assert imported_by("from demo2robot.cli import app", watched) == set()
 
 
 def test_the_probe_sees_a_heavy_import():

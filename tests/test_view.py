@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import trimesh
 import zstandard
+from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 from test_arm import DH, _craig
-from typer.testing import CliRunner
 
 from demo2robot.cli import app
 from demo2robot.example import example_folder

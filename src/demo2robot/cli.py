@@ -1,6 +1,7 @@
 """The ``demo2robot`` command line: a thin layer over the library.
 
 Known bad input ends a command with one line on stderr and exit code 2 (see ``DESIGN.md``).
+The commands are click commands; their help reads as :mod:`demo2robot.clihelp` lays it out.
 """
 
 from __future__ import annotations
@@ -12,28 +13,29 @@ import logging
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-import typer
+import click
 
-from demo2robot.clihelp import Group, command_settings
+from demo2robot.clihelp import CONTEXT_SETTINGS, Group, argument, command_settings
 from demo2robot.errors import InputError
 
 if TYPE_CHECKING:  # each command imports the steps it runs, and nothing else
     from demo2robot.pipeline import CorrectedDemonstration, PipelineOptions
 
-app = typer.Typer(
-    cls=Group,
-    help="Robot learning of manipulation actions from observed human demonstrations.",
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-)
 log = logging.getLogger("demo2robot")
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: exit code for bad input (DESIGN.md)
 EXIT_INPUT = 2
+
+#: a path on the command line, as a :class:`~pathlib.Path`: click only refuses one that exists
+#: and cannot be read; whether it must exist, and what it holds, the command checks (exit 2)
+PATH = click.Path(path_type=Path)
+
+#: a pose on the command line: seven numbers, X Y Z QX QY QZ QW (:func:`_pose_option`)
+POSE = (float,) * 7
 
 
 def _guard(fn: F) -> F:
@@ -44,8 +46,8 @@ def _guard(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except InputError as exc:
-            typer.echo(f"demo2robot: error: {exc}", err=True)
-            raise typer.Exit(EXIT_INPUT) from None
+            click.echo(f"demo2robot: error: {exc}", err=True)
+            raise click.exceptions.Exit(EXIT_INPUT) from None
 
     return wrapper  # type: ignore[return-value]
 
@@ -54,34 +56,70 @@ def _guard(fn: F) -> F:
 _REPRODUCIBLE = {"on": False}
 
 
-def _show_version(value: bool) -> None:
-    if value:
+def _show_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    if value and not ctx.resilient_parsing:
         from importlib.metadata import version
 
-        typer.echo(f"demo2robot {version('demo2robot')}")
-        raise typer.Exit()
+        click.echo(f"demo2robot {version('demo2robot')}")
+        ctx.exit()
 
 
-@app.callback()
-def _main(
-    version: Annotated[
-        bool,
-        typer.Option(
-            "--version", help="Print the version and exit.", is_eager=True, callback=_show_version
-        ),
-    ] = False,
-    verbose: Annotated[
-        int, typer.Option("--verbose", "-v", count=True, help="More logging (-v info, -vv debug).")
-    ] = 0,
-    reproducible: Annotated[
-        bool,
-        typer.Option(
-            "--reproducible",
-            help="Write the wall-clock durations that grasp.json and results.json carry as 0, "
-            "so that the same inputs and options give byte-identical files.",
-        ),
-    ] = False,
-) -> None:
+def _completion(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    """``--install-completion`` and ``--show-completion`` (:mod:`demo2robot.clicompletion`)."""
+    if value and not ctx.resilient_parsing:
+        from demo2robot import clicompletion
+
+        if param.name == "install_completion":
+            clicompletion.install(ctx)
+        else:
+            clicompletion.show(ctx)
+        ctx.exit()
+
+
+@click.group(
+    "demo2robot",
+    cls=Group,
+    help="Robot learning of manipulation actions from observed human demonstrations.",
+    no_args_is_help=True,
+    context_settings=CONTEXT_SETTINGS,
+)
+@click.option(
+    "--version",
+    is_flag=True,
+    is_eager=True,
+    expose_value=False,
+    callback=_show_version,
+    help="Print the version and exit.",
+)
+@click.option(
+    "--verbose",
+    "-v",
+    count=True,
+    show_default=False,
+    help="More logging (-v info, -vv debug).",
+)
+@click.option(
+    "--reproducible",
+    is_flag=True,
+    help="Write the wall-clock durations that grasp.json and results.json carry as 0, "
+    "so that the same inputs and options give byte-identical files.",
+)
+@click.option(
+    "--install-completion",
+    is_flag=True,
+    expose_value=False,
+    callback=_completion,
+    help="Install completion for the current shell.",
+)
+@click.option(
+    "--show-completion",
+    is_flag=True,
+    expose_value=False,
+    callback=_completion,
+    help="Show completion for the current shell, to copy it or customize the installation.",
+)
+def app(verbose: int, reproducible: bool) -> None:
+    """The options before a command's name: how much to log, and ``--reproducible``."""
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", force=True)
     _REPRODUCIBLE["on"] = reproducible
@@ -94,50 +132,37 @@ def _durations(record: dict[str, Any]) -> dict[str, Any]:
     return zero_durations(record) if _REPRODUCIBLE["on"] else record
 
 
-DeltaP = Annotated[
-    float, typer.Option("--delta-p", help="Segmentation threshold on v_hand.v_object (m²/s²).")
-]
-HandSigma = Annotated[
-    tuple[float, float],
-    typer.Option("--hand-sigma", help="Hand tracker accuracy: metres and degrees."),
-]
-ObjectSigma = Annotated[
-    tuple[float, float],
-    typer.Option("--object-sigma", help="Object tracker accuracy: metres and degrees."),
-]
-Kernel = Annotated[
-    str,
-    typer.Option(
-        "--kernel",
-        help="Robust kernel on the observations: huber, cauchy, or none (the paper's plain "
-        "least squares, no outlier screening).",
-    ),
-]
+def _output(help: str, **attrs: Any) -> Callable[[F], F]:
+    """The ``--output``/``-o`` option (the parameter ``out``) of a command."""
+    return click.option("--output", "-o", "out", type=PATH, help=help, **attrs)
 
 
-TrajectoryFormat = Annotated[
-    str | None,
-    typer.Option(
-        "--format",
-        help="Read the trajectory files as this format: tum, csv, euroc, rostopic or kitti "
-        "(default: found from each file's header).",
-    ),
-]
-Times = Annotated[
-    Path | None,
-    typer.Option("--times", help="For KITTI poses: their times.txt, one stamp in seconds a line."),
-]
-Rate = Annotated[
-    float | None, typer.Option("--rate", help="For KITTI poses: Hz, the k-th pose at k / rate.")
-]
-StrictStamps = Annotated[
-    bool,
-    typer.Option(
-        "--strict-stamps",
-        help="Refuse a repeated timestamp (exit 2) instead of dropping the later pose with a "
-        "warning.",
-    ),
-]
+def _reading_options(fn: F) -> F:
+    """``--format``, ``--times``, ``--rate`` and ``--strict-stamps``: how a command reads its
+    trajectory files (:func:`_reading`)."""
+    options = (
+        click.option(
+            "--format",
+            "fmt",
+            help="Read the trajectory files as this format: tum, csv, euroc, rostopic or kitti "
+            "(default: found from each file's header).",
+        ),
+        click.option(
+            "--times",
+            type=PATH,
+            help="For KITTI poses: their times.txt, one stamp in seconds a line.",
+        ),
+        click.option("--rate", type=float, help="For KITTI poses: Hz, the k-th pose at k / rate."),
+        click.option(
+            "--strict-stamps",
+            is_flag=True,
+            help="Refuse a repeated timestamp (exit 2) instead of dropping the later pose with a "
+            "warning.",
+        ),
+    )
+    for option in reversed(options):  # the first one given is the first one shown
+        fn = option(fn)
+    return fn
 
 
 def _reading(fmt: str | None, times: Path | None, rate: float | None, strict: bool) -> Any:
@@ -167,7 +192,7 @@ def _report(demo: CorrectedDemonstration, out: Path) -> None:
         if demo.result.kernel != "none"
         else ""
     )
-    typer.echo(
+    click.echo(
         f"{len(demo.hand)} stamps, {n_seg} manipulation segment{'s' * (n_seg != 1)}; "
         f"{outliers}LM ({demo.result.kernel}) {s.iterations} iterations, cost "
         f"{s.initial_cost:.6g} -> {s.final_cost:.6g} ({s.seconds * 1e3:.0f} ms); wrote {out}"
@@ -175,18 +200,26 @@ def _report(demo: CorrectedDemonstration, out: Path) -> None:
 
 
 @app.command("info", **command_settings("info"))
+@argument(
+    "files",
+    nargs=-1,
+    required=True,
+    type=PATH,
+    metavar="FILE",
+    help="Trajectory files or ROS bags.",
+)
+@click.option(
+    "--json", "json_lines", is_flag=True, help="JSON Lines: one object per file, per line."
+)
+@_reading_options
 @_guard
 def info_cmd(
-    files: Annotated[
-        list[Path], typer.Argument(metavar="FILE", help="Trajectory files or ROS bags.")
-    ],
-    json_lines: Annotated[
-        bool, typer.Option("--json", help="JSON Lines: one object per file, per line.")
-    ] = False,
-    fmt: TrajectoryFormat = None,
-    times: Times = None,
-    rate: Rate = None,
-    strict_stamps: StrictStamps = False,
+    files: tuple[Path, ...],
+    json_lines: bool,
+    fmt: str | None,
+    times: Path | None,
+    rate: float | None,
+    strict_stamps: bool,
 ) -> None:
     """Show what trajectory files and bags hold: format, poses, span, rate, gaps, duplicates.
 
@@ -201,27 +234,53 @@ def info_cmd(
         describe(f, format=fmt, times=times, rate=rate, strict_stamps=strict_stamps) for f in files
     ]
     for record in records:
-        typer.echo(json.dumps(record) if json_lines else format_info(record))
+        click.echo(json.dumps(record) if json_lines else format_info(record))
 
 
 @app.command("correct", **command_settings("correct"))
+@argument("hand", type=PATH, help="Raw hand trajectory (TUM, CSV, EuRoC, rostopic CSV or KITTI).")
+@argument("obj", type=PATH, metavar="OBJECT", help="Raw object trajectory.")
+@_output("Output folder.", required=True)
+@click.option(
+    "--delta-p",
+    type=float,
+    default=0.002,
+    help="Segmentation threshold on v_hand.v_object (m²/s²).",
+)
+@click.option(
+    "--hand-sigma",
+    type=(float, float),
+    default=(0.005, 3.0),
+    help="Hand tracker accuracy: metres and degrees.",
+)
+@click.option(
+    "--object-sigma",
+    type=(float, float),
+    default=(0.002, 1.5),
+    help="Object tracker accuracy: metres and degrees.",
+)
+@click.option(
+    "--kernel",
+    default="huber",
+    help="Robust kernel on the observations: huber, cauchy, or none (the paper's plain "
+    "least squares, no outlier screening).",
+)
+@click.option("--figure/--no-figure", default=False, help="Also write correction.png.")
+@_reading_options
 @_guard
 def correct_cmd(
-    hand: Annotated[
-        Path,
-        typer.Argument(help="Raw hand trajectory (TUM, CSV, EuRoC, rostopic CSV or KITTI)."),
-    ],
-    obj: Annotated[Path, typer.Argument(metavar="OBJECT", help="Raw object trajectory.")],
-    out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")],
-    delta_p: DeltaP = 0.002,
-    hand_sigma: HandSigma = (0.005, 3.0),
-    object_sigma: ObjectSigma = (0.002, 1.5),
-    kernel: Kernel = "huber",
-    figure: Annotated[bool, typer.Option(help="Also write correction.png.")] = False,
-    fmt: TrajectoryFormat = None,
-    times: Times = None,
-    rate: Rate = None,
-    strict_stamps: StrictStamps = False,
+    hand: Path,
+    obj: Path,
+    out: Path,
+    delta_p: float,
+    hand_sigma: tuple[float, float],
+    object_sigma: tuple[float, float],
+    kernel: str,
+    figure: bool,
+    fmt: str | None,
+    times: Path | None,
+    rate: float | None,
+    strict_stamps: bool,
 ) -> None:
     """Time-match, segment and correct a hand/object pair (paper §IV).
 
@@ -254,19 +313,21 @@ def _write_figure(
 
 
 @app.command("demo", **command_settings("demo"))
+@_output("Output folder.", default=Path("demo2robot-out"))
+@click.option(
+    "--folder",
+    type=PATH,
+    help="A demonstration folder (hand.tum, object.tum); default: bundled.",
+)
+@_reading_options
 @_guard
 def demo_cmd(
-    out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")] = Path(
-        "demo2robot-out"
-    ),
-    folder: Annotated[
-        Path | None,
-        typer.Option(help="A demonstration folder (hand.tum, object.tum); default: bundled."),
-    ] = None,
-    fmt: TrajectoryFormat = None,
-    times: Times = None,
-    rate: Rate = None,
-    strict_stamps: StrictStamps = False,
+    out: Path,
+    folder: Path | None,
+    fmt: str | None,
+    times: Path | None,
+    rate: float | None,
+    strict_stamps: bool,
 ) -> None:
     """Run the whole chain on the bundled door example, or correct a demonstration folder.
 
@@ -306,27 +367,24 @@ def demo_cmd(
         writers.append(chain)
     _report(demo, write_outputs(demo, out, writers))
     if truth is not None:
-        typer.echo(compare_to_truth(demo, truth).format())
+        click.echo(compare_to_truth(demo, truth).format())
     for run in runs:
         g = run.learned.grasp
-        typer.echo(
+        click.echo(
             f"grasp adaption: psi {g.psi:.4f}, in gripper {g.object_in_gripper}, collision free "
             f"{g.collision_free} ({g.seconds:.2f} s); learnt "
             + ", ".join(f"{s.label} {s.duration:.2f} s" for s in run.learned.model.segments)
         )
-        typer.echo(run.arc.format())
+        click.echo(run.arc.format())
 
 
 @app.command("simulate", **command_settings("simulate"))
+@argument("task", help="door, drawer or box.")
+@_output("Demonstration folder to write.", required=True)
+@click.option("--seed", type=int, default=0, help="Random seed.")
+@click.option("--hand-gap", type=float, help="Occlude the hand this long (s) mid-manipulation.")
 @_guard
-def simulate_cmd(
-    task: Annotated[str, typer.Argument(help="door, drawer or box.")],
-    out: Annotated[Path, typer.Option("--output", "-o", help="Demonstration folder to write.")],
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    hand_gap: Annotated[
-        float | None, typer.Option(help="Occlude the hand this long (s) mid-manipulation.")
-    ] = None,
-) -> None:
+def simulate_cmd(task: str, out: Path, seed: int, hand_gap: float | None) -> None:
     """Write a simulated demonstration (raw tracker streams and the ground truth)."""
     from demo2robot.io.outputs import atomic_directory
     from demo2robot.sim import TASKS, simulate, write_demonstration
@@ -339,33 +397,50 @@ def simulate_cmd(
         raise InputError(str(exc)) from None
     with atomic_directory(out) as tmp:
         write_demonstration(demo, tmp)
-    typer.echo(f"wrote {task} demonstration (seed {seed}) to {out}")
+    click.echo(f"wrote {task} demonstration (seed {seed}) to {out}")
 
 
-GripperOption = Annotated[
-    str, typer.Option("--gripper", help="A preset (pr2, panda) or a gripper spec TOML file.")
-]
-MeshOption = Annotated[Path, typer.Option(help="Object mesh in the object's tracked frame.")]
-PlotOption = Annotated[Path | None, typer.Option(help="Also write this figure (PNG).")]
+_gripper_option = click.option(
+    "--gripper", default="pr2", help="A preset (pr2, panda) or a gripper spec TOML file."
+)
+_mesh_option = click.option(
+    "--mesh", type=PATH, required=True, help="Object mesh in the object's tracked frame."
+)
+_plot_option = click.option("--plot", type=PATH, help="Also write this figure (PNG).")
 
 
 @app.command("adapt-grasp", **command_settings("adapt-grasp"))
+@argument(
+    "folders",
+    nargs=-1,
+    required=True,
+    type=PATH,
+    metavar="DIR...",
+    help="Outputs of `correct`, one object.",
+)
+@_mesh_option
+@_output("GRASP.json to write.", required=True)
+@_gripper_option
+@click.option("-w", type=float, default=0.5, help="Grasp quality against closeness (eq. 9).")
+@click.option("--beta", type=float, default=10.0, help="Rotation against translation (eq. 5).")
+@click.option("--grid-step", type=float, default=0.02, help="Grid spacing, metres.")
+@click.option(
+    "--candidates",
+    type=PATH,
+    help="Grasps from a planner (JSON); quality = distance to the closest.",
+)
+@_plot_option
 @_guard
 def adapt_grasp_cmd(
-    folders: Annotated[
-        list[Path], typer.Argument(metavar="DIR...", help="Outputs of `correct`, one object.")
-    ],
-    mesh: MeshOption,
-    out: Annotated[Path, typer.Option("--output", "-o", help="GRASP.json to write.")],
-    gripper: GripperOption = "pr2",
-    w: Annotated[float, typer.Option("-w", help="Grasp quality against closeness (eq. 9).")] = 0.5,
-    beta: Annotated[float, typer.Option(help="Rotation against translation (eq. 5).")] = 10.0,
-    grid_step: Annotated[float, typer.Option(help="Grid spacing, metres.")] = 0.02,
-    candidates: Annotated[
-        Path | None,
-        typer.Option(help="Grasps from a planner (JSON); quality = distance to the closest."),
-    ] = None,
-    plot: PlotOption = None,
+    folders: tuple[Path, ...],
+    mesh: Path,
+    out: Path,
+    gripper: str,
+    w: float,
+    beta: float,
+    grid_step: float,
+    candidates: Path | None,
+    plot: Path | None,
 ) -> None:
     """Adapt the demonstrated grasp to the robot's gripper (paper §V-A).
 
@@ -407,7 +482,7 @@ def adapt_grasp_cmd(
             )
             fig.savefig(tmp[1], dpi=120, format="png")
     p, q = result.grasp.translation[0], result.grasp.quat_xyzw[0]
-    typer.echo(
+    click.echo(
         f"{len(demonstrated)} demonstrated grasps, {result.grid_poses} grid poses; grasp at "
         f"[{p[0]:.4f} {p[1]:.4f} {p[2]:.4f}] q [{q[0]:.3f} {q[1]:.3f} {q[2]:.3f} {q[3]:.3f}], "
         f"psi {result.psi:.4f}, in gripper {result.object_in_gripper}, collision free "
@@ -416,14 +491,13 @@ def adapt_grasp_cmd(
 
 
 @app.command("sample-grasps", **command_settings("sample-grasps"))
+@click.option("--mesh", type=PATH, required=True, help="Object mesh.")
+@_output("GRASPS.json to write.", required=True)
+@_gripper_option
+@click.option("--count", type=int, default=100, help="Grasps wanted.")
+@click.option("--seed", type=int, default=0, help="Random seed.")
 @_guard
-def sample_grasps_cmd(
-    mesh: Annotated[Path, typer.Option(help="Object mesh.")],
-    out: Annotated[Path, typer.Option("--output", "-o", help="GRASPS.json to write.")],
-    gripper: GripperOption = "pr2",
-    count: Annotated[int, typer.Option(help="Grasps wanted.")] = 100,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-) -> None:
+def sample_grasps_cmd(mesh: Path, out: Path, gripper: str, count: int, seed: int) -> None:
     """Sample collision-free antipodal grasps on a mesh (for adapt-grasp --candidates)."""
     from demo2robot.grasp import load_gripper, load_object, sample_antipodal
     from demo2robot.io.outputs import atomic_files, grasp_record, write_grasp_json
@@ -438,19 +512,25 @@ def sample_grasps_cmd(
     with atomic_files(out) as tmp:
         records = [grasp_record(grasps[i]) for i in range(len(grasps))]
         write_grasp_json(tmp[0], {"gripper": spec.name, "grasps": records})
-    typer.echo(f"{len(grasps)} grasps; wrote {out}")
+    click.echo(f"{len(grasps)} grasps; wrote {out}")
 
 
 @app.command("learn", **command_settings("learn"))
+@argument(
+    "demos",
+    nargs=-1,
+    required=True,
+    type=PATH,
+    metavar="DEMO...",
+    help="Raw demonstration folders.",
+)
+@_mesh_option
+@_output("Model file to write (JSON).", required=True)
+@_gripper_option
+@_plot_option
 @_guard
 def learn_cmd(
-    demos: Annotated[
-        list[Path], typer.Argument(metavar="DEMO...", help="Raw demonstration folders.")
-    ],
-    mesh: MeshOption,
-    out: Annotated[Path, typer.Option("--output", "-o", help="Model file to write (JSON).")],
-    gripper: GripperOption = "pr2",
-    plot: PlotOption = None,
+    demos: tuple[Path, ...], mesh: Path, out: Path, gripper: str, plot: Path | None
 ) -> None:
     """Learn a motion model from raw demonstrations (correct, adapt the grasp, retarget, fit).
 
@@ -483,35 +563,44 @@ def learn_cmd(
     segments = learned.model.segments
     seg = ", ".join(f"{s.label} {s.duration:.2f} s ({len(s.priors)} Gaussians)" for s in segments)
     took = ", ".join(f"{k} {v:.2f} s" for k, v in learned.seconds.items())
-    typer.echo(f"{len(demos)} demonstrations; segments {seg}; {took}; wrote {out}")
+    click.echo(f"{len(demos)} demonstrations; segments {seg}; {took}; wrote {out}")
 
 
 @app.command("generate", **command_settings("generate"))
+@argument("model_path", type=PATH, metavar="MODEL", help="A model from `learn`.")
+@click.option(
+    "--object-pose",
+    type=POSE,
+    required=True,
+    help="The object's pose before manipulation: X Y Z QX QY QZ QW.",
+)
+@_output("Output folder.", required=True)
+@click.option("--rate", type=float, default=30.0, help="Poses per second.")
+@click.option("--robot", help="Also joint trajectories for an arm: panda, or an MJCF or URDF file.")
+@click.option(
+    "--flange",
+    help="The robot file's frame the gripper is mounted on (body, site, link).",
+)
+@click.option(
+    "--base-pose",
+    type=POSE,
+    help="The arm's base in the world: X Y Z QX QY QZ QW (default: origin).",
+)
+@click.option(
+    "--velocity-limit",
+    type=float,
+    help="rad/s for every joint of an MJCF arm (it has none of its own).",
+)
 @_guard
 def generate_cmd(
-    model_path: Annotated[Path, typer.Argument(metavar="MODEL", help="A model from `learn`.")],
-    object_pose: Annotated[
-        tuple[float, float, float, float, float, float, float],
-        typer.Option(help="The object's pose before manipulation: X Y Z QX QY QZ QW."),
-    ],
-    out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")],
-    rate: Annotated[float, typer.Option(help="Poses per second.")] = 30.0,
-    robot: Annotated[
-        str | None,
-        typer.Option(help="Also joint trajectories for an arm: panda, or an MJCF or URDF file."),
-    ] = None,
-    flange: Annotated[
-        str | None,
-        typer.Option(help="The robot file's frame the gripper is mounted on (body, site, link)."),
-    ] = None,
-    base_pose: Annotated[
-        tuple[float, float, float, float, float, float, float] | None,
-        typer.Option(help="The arm's base in the world: X Y Z QX QY QZ QW (default: origin)."),
-    ] = None,
-    velocity_limit: Annotated[
-        float | None,
-        typer.Option(help="rad/s for every joint of an MJCF arm (it has none of its own)."),
-    ] = None,
+    model_path: Path,
+    object_pose: tuple[float, float, float, float, float, float, float],
+    out: Path,
+    rate: float,
+    robot: str | None,
+    flange: str | None,
+    base_pose: tuple[float, float, float, float, float, float, float] | None,
+    velocity_limit: float | None,
 ) -> None:
     """Generate the robot's TCP trajectory for an object standing at OBJECT_POSE.
 
@@ -544,7 +633,7 @@ def generate_cmd(
     slowed = ""
     if joints is not None and joints.slowdown > 1.0:
         slowed = f", slowed {joints.slowdown:.3g}x for the joints"
-    typer.echo(f"{len(traj)} poses over {stamps[-1] - stamps[0]:.2f} s{slowed}; wrote {out}")
+    click.echo(f"{len(traj)} poses over {stamps[-1] - stamps[0]:.2f} s{slowed}; wrote {out}")
 
 
 def _pose_option(values: tuple[float, ...], name: str) -> Any:
@@ -598,16 +687,18 @@ def _joint_trajectory(
 
 
 @app.command("demonstrate", **command_settings("demonstrate"))
+@click.option("--task", required=True, help="cereal, bowl, door, drawer or slide.")
+@_output("Folder of demonstrations.", required=True)
+@click.option("-n", "count", type=int, default=5, help="How many demonstrations.")
+@click.option("--seed", type=int, default=0, help="Random seed of the first; the rest follow.")
+@click.option(
+    "--hand-gap",
+    type=float,
+    default=1.0,
+    help="Seconds of each manipulation the hand is occluded (0: none).",
+)
 @_guard
-def demonstrate_cmd(
-    task: Annotated[str, typer.Option("--task", help="cereal, bowl, door, drawer or slide.")],
-    out: Annotated[Path, typer.Option("--output", "-o", help="Folder of demonstrations.")],
-    count: Annotated[int, typer.Option("-n", help="How many demonstrations.")] = 5,
-    seed: Annotated[int, typer.Option(help="Random seed of the first; the rest follow.")] = 0,
-    hand_gap: Annotated[
-        float, typer.Option(help="Seconds of each manipulation the hand is occluded (0: none).")
-    ] = 1.0,
-) -> None:
+def demonstrate_cmd(task: str, out: Path, count: int, seed: int, hand_gap: float) -> None:
     """Write N simulated demonstrations of one object, with its mesh: the data the
     experiments learn from.
 
@@ -633,33 +724,30 @@ def demonstrate_cmd(
     with atomic_directory(out) as tmp:
         write_demonstrations(task, tmp, seeds, hand_gap=hand_gap or None)
         given_mesh(geometry).export(tmp / f"{task}.stl")
-    typer.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
+    click.echo(f"wrote {count} {task} demonstrations of one object and {task}.stl to {out}")
 
 
 @app.command("import", **command_settings("import"))
+@argument(
+    "bag",
+    type=PATH,
+    help="A ROS 1 .bag, a ROS 2 bag folder (SQLite or MCAP), or a bare .mcap file.",
+)
+@click.option("--hand", help="Hand source: a pose topic or tf:PARENT:CHILD.")
+@click.option("--object", "obj", help="Object source: a pose topic or tf:PARENT:CHILD.")
+@click.option("--frame", help="Common frame (default: the frame of both sources).")
+@_output("Demonstration folder to write.")
+@click.option(
+    "--list", "list_sources", is_flag=True, help="Print the bag's pose topics and tf frames."
+)
 @_guard
 def import_cmd(
-    bag: Annotated[
-        Path,
-        typer.Argument(
-            help="A ROS 1 .bag, a ROS 2 bag folder (SQLite or MCAP), or a bare .mcap file."
-        ),
-    ],
-    hand: Annotated[
-        str | None, typer.Option("--hand", help="Hand source: a pose topic or tf:PARENT:CHILD.")
-    ] = None,
-    obj: Annotated[
-        str | None, typer.Option("--object", help="Object source: a pose topic or tf:PARENT:CHILD.")
-    ] = None,
-    frame: Annotated[
-        str | None, typer.Option(help="Common frame (default: the frame of both sources).")
-    ] = None,
-    out: Annotated[
-        Path | None, typer.Option("--output", "-o", help="Demonstration folder to write.")
-    ] = None,
-    list_sources: Annotated[
-        bool, typer.Option("--list", help="Print the bag's pose topics and tf frames.")
-    ] = False,
+    bag: Path,
+    hand: str | None,
+    obj: str | None,
+    frame: str | None,
+    out: Path | None,
+    list_sources: bool,
 ) -> None:
     """Read a recorded demonstration from a ROS bag into a demonstration folder.
 
@@ -672,13 +760,13 @@ def import_cmd(
 
     if list_sources:
         contents = list_bag(bag)
-        typer.echo("pose topics:" if contents.topics else "pose topics: none")
+        click.echo("pose topics:" if contents.topics else "pose topics: none")
         for topic, msgtype, count in contents.topics:
-            typer.echo(f"  {topic}  {msgtype}  {count} messages")
-        typer.echo("tf frames (use as tf:PARENT:CHILD):" if contents.frames else "tf frames: none")
+            click.echo(f"  {topic}  {msgtype}  {count} messages")
+        click.echo("tf frames (use as tf:PARENT:CHILD):" if contents.frames else "tf frames: none")
         for parent, child, count, static in contents.frames:
             kind = "static" if static else f"{count} transforms"
-            typer.echo(f"  {parent} -> {child}  ({kind})")
+            click.echo(f"  {parent} -> {child}  ({kind})")
         return
     if hand is None or obj is None or out is None:
         raise InputError("give --hand, --object and -o (or --list to see the sources)", bag)
@@ -686,30 +774,28 @@ def import_cmd(
     with atomic_directory(out) as tmp:
         write_tum(tmp / "hand.tum", hand_traj, f"hand from {hand} in frame {used}")
         write_tum(tmp / "object.tum", obj_traj, f"object from {obj} in frame {used}")
-    typer.echo(
+    click.echo(
         f"{len(hand_traj)} hand and {len(obj_traj)} object poses in frame {used!r}; wrote {out}"
     )
 
 
 @app.command("import-dataset", **command_settings("import-dataset"))
+@argument("fmt", metavar="FORMAT", help="hot3d, dexycb, ho3d or arctic.")
+@argument("path", type=PATH, help="Your copy of the dataset (or one sequence).")
+@_output("ROOT to write into (or add to), for batch.", required=True)
+@click.option(
+    "--camera",
+    help="The camera whose extrinsics give the world frame (default: the first).",
+)
+@click.option(
+    "--mano-model",
+    type=PATH,
+    help="Your MANO model file (MANO_RIGHT.pkl) or its folder: needed where a sequence "
+    "gives MANO parameters and no 3D wrist joint.",
+)
 @_guard
 def import_dataset_cmd(
-    fmt: Annotated[str, typer.Argument(metavar="FORMAT", help="hot3d, dexycb, ho3d or arctic.")],
-    path: Annotated[Path, typer.Argument(help="Your copy of the dataset (or one sequence).")],
-    out: Annotated[
-        Path, typer.Option("--output", "-o", help="ROOT to write into (or add to), for batch.")
-    ],
-    camera: Annotated[
-        str | None,
-        typer.Option(help="The camera whose extrinsics give the world frame (default: the first)."),
-    ] = None,
-    mano_model: Annotated[
-        Path | None,
-        typer.Option(
-            help="Your MANO model file (MANO_RIGHT.pkl) or its folder: needed where a sequence "
-            "gives MANO parameters and no 3D wrist joint."
-        ),
-    ] = None,
+    fmt: str, path: Path, out: Path, camera: str | None, mano_model: Path | None
 ) -> None:
     """Read your copy of a public hand-object dataset into demonstration folders for batch.
 
@@ -721,33 +807,37 @@ def import_dataset_cmd(
     options = ImportOptions(camera=camera, mano_model=mano_model)
     written = import_dataset(fmt, path, out, options)
     tasks = sorted({seq.object_name for seq, _ in written})
-    typer.echo(
+    click.echo(
         f"{len(written)} demonstrations of {len(tasks)} objects ({', '.join(tasks)}); wrote {out}"
     )
 
 
 @app.command("batch", **command_settings("batch"))
+@argument(
+    "root",
+    type=PATH,
+    help="One folder per task: demonstration folders, the mesh object.*, task.toml.",
+)
+@_output("Output folder.", required=True)
+@click.option(
+    "--scheduler",
+    help="A Dask scheduler's address (tcp://HOST:8786) to run the work on.",
+)
+@click.option("--workers", type=int, help="Local processes (default: one per usable CPU).")
+@click.option(
+    "--lerobot",
+    type=PATH,
+    help="Also write the robot trajectories as a LeRobot dataset (v3.0) here.",
+)
+@click.option("--fps", type=int, default=30, help="The LeRobot dataset's frame rate.")
 @_guard
 def batch_cmd(
-    root: Annotated[
-        Path,
-        typer.Argument(
-            help="One folder per task: demonstration folders, the mesh object.*, task.toml."
-        ),
-    ],
-    out: Annotated[Path, typer.Option("--output", "-o", help="Output folder.")],
-    scheduler: Annotated[
-        str | None,
-        typer.Option(help="A Dask scheduler's address (tcp://HOST:8786) to run the work on."),
-    ] = None,
-    workers: Annotated[
-        int | None, typer.Option(help="Local processes (default: one per usable CPU).")
-    ] = None,
-    lerobot: Annotated[
-        Path | None,
-        typer.Option(help="Also write the robot trajectories as a LeRobot dataset (v3.0) here."),
-    ] = None,
-    fps: Annotated[int, typer.Option(help="The LeRobot dataset's frame rate.")] = 30,
+    root: Path,
+    out: Path,
+    scheduler: str | None,
+    workers: int | None,
+    lerobot: Path | None,
+    fps: int,
 ) -> None:
     """Learn many tasks at once, on all local cores or a Dask cluster.
 
@@ -800,27 +890,33 @@ def batch_cmd(
             line += f" and {lerobot} ({summary.episodes} episodes, {summary.frames} frames)"
         else:
             line += f"; no demonstration to write into {lerobot}"
-    typer.echo(line)
+    click.echo(line)
     if not result.ok:
-        raise typer.Exit(1)
+        raise click.exceptions.Exit(1)
 
 
 @app.command("export", **command_settings("export"))
+@argument(
+    "generated",
+    type=PATH,
+    help="Output folder of demo2robot generate (tcp.tum, segments.csv).",
+)
+@click.option(
+    "--to",
+    type=PATH,
+    required=True,
+    help="Bag to write: NAME.bag for ROS 1, else a ROS 2 bag folder.",
+)
+@click.option("--storage", default="sqlite3", help="ROS 2 storage: sqlite3 or mcap.")
+@click.option("--frame", default="world", help="frame_id of the poses.")
+@click.option(
+    "--start",
+    type=float,
+    default=0.0,
+    help="Time (s) of the trajectory's first pose in the bag.",
+)
 @_guard
-def export_cmd(
-    generated: Annotated[
-        Path, typer.Argument(help="Output folder of demo2robot generate (tcp.tum, segments.csv).")
-    ],
-    to: Annotated[
-        Path,
-        typer.Option("--to", help="Bag to write: NAME.bag for ROS 1, else a ROS 2 bag folder."),
-    ],
-    storage: Annotated[str, typer.Option(help="ROS 2 storage: sqlite3 or mcap.")] = "sqlite3",
-    frame: Annotated[str, typer.Option(help="frame_id of the poses.")] = "world",
-    start: Annotated[
-        float, typer.Option(help="Time (s) of the trajectory's first pose in the bag.")
-    ] = 0.0,
-) -> None:
+def export_cmd(generated: Path, to: Path, storage: str, frame: str, start: float) -> None:
     """Write a generated robot trajectory as a ROS bag.
 
     Topics: /demo2robot/path (nav_msgs/Path), /demo2robot/tcp (geometry_msgs/PoseStamped,
@@ -861,35 +957,36 @@ def export_cmd(
     except OSError as exc:
         raise InputError(f"cannot write the bag: {exc.strerror or exc}", to) from None
     commands = int(np.count_nonzero(np.diff(closed.astype(int)))) + 1
-    typer.echo(f"{len(tcp)} poses, {commands} gripper commands; wrote {to}")
+    click.echo(f"{len(tcp)} poses, {commands} gripper commands; wrote {to}")
 
 
 @app.command("view", **command_settings("view"))
+@argument(
+    "path",
+    type=PATH,
+    help="A demonstration folder, an output of correct or generate, or a grasp.json "
+    "of adapt-grasp.",
+)
+@_output("VIEW.html to write.", required=True)
+@click.option(
+    "--mesh",
+    type=PATH,
+    help="The object's mesh in its tracked frame (needed for a grasp).",
+)
+@click.option(
+    "--gripper",
+    help="A preset (pr2, panda) or a gripper spec TOML file (default: the one "
+    "robot.json or grasp.json names, else pr2).",
+)
+@click.option(
+    "--demos",
+    type=PATH,
+    multiple=True,
+    help="For a grasp: an output of correct it was adapted from (repeat).",
+)
 @_guard
 def view_cmd(
-    path: Annotated[
-        Path,
-        typer.Argument(
-            help="A demonstration folder, an output of correct or generate, or a grasp.json "
-            "of adapt-grasp."
-        ),
-    ],
-    out: Annotated[Path, typer.Option("--output", "-o", help="VIEW.html to write.")],
-    mesh: Annotated[
-        Path | None,
-        typer.Option(help="The object's mesh in its tracked frame (needed for a grasp)."),
-    ] = None,
-    gripper: Annotated[
-        str | None,
-        typer.Option(
-            help="A preset (pr2, panda) or a gripper spec TOML file (default: the one "
-            "robot.json or grasp.json names, else pr2)."
-        ),
-    ] = None,
-    demos: Annotated[
-        list[Path] | None,
-        typer.Option(help="For a grasp: an output of correct it was adapted from (repeat)."),
-    ] = None,
+    path: Path, out: Path, mesh: Path | None, gripper: str | None, demos: tuple[Path, ...]
 ) -> None:
     """Write an interactive 3D view of PATH: one HTML file that opens offline in any browser.
 
@@ -917,36 +1014,47 @@ def view_cmd(
         except OSError as exc:
             raise InputError(f"cannot write the view: {exc.strerror or exc}", out) from None
     seconds = time.perf_counter() - start
-    typer.echo(f"wrote {out} ({len(data) / 1e6:.2f} MB) in {seconds:.2f} s")
+    click.echo(f"wrote {out} ({len(data) / 1e6:.2f} MB) in {seconds:.2f} s")
 
 
 @app.command("experiment", **command_settings("experiment"))
+@_output("Report folder.", default=Path("report"))
+@click.option(
+    "--quick/--no-quick",
+    default=False,
+    help="Bowl and slide only, two demonstrations, one execution.",
+)
+@click.option("--tasks", help="Comma-separated tasks (default: all five).")
+@click.option("--seed", type=int, default=0, help="Random seed.")
+@click.option(
+    "--snapshots/--no-snapshots",
+    default=True,
+    help="Render pictures of the executions (needs EGL).",
+)
+@click.option(
+    "--restart/--no-restart", default=False, help="Discard the progress of an interrupted run."
+)
+@click.option(
+    "--gaps/--no-gaps",
+    default=True,
+    help="The sim-to-real gaps between the world and what the robot is given "
+    "(marker mount, mesh error, tracker bias, slip, physics spread).",
+)
+@click.option(
+    "--tcp-baseline/--no-tcp-baseline",
+    default=False,
+    help="Also the baseline with the TCP, not the flange, at the hand.",
+)
 @_guard
 def experiment_cmd(
-    out: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
-    quick: Annotated[
-        bool, typer.Option(help="Bowl and slide only, two demonstrations, one execution.")
-    ] = False,
-    tasks: Annotated[
-        str | None, typer.Option(help="Comma-separated tasks (default: all five).")
-    ] = None,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    snapshots: Annotated[
-        bool, typer.Option(help="Render pictures of the executions (needs EGL).")
-    ] = True,
-    restart: Annotated[
-        bool, typer.Option(help="Discard the progress of an interrupted run.")
-    ] = False,
-    gaps: Annotated[
-        bool,
-        typer.Option(
-            help="The sim-to-real gaps between the world and what the robot is given "
-            "(marker mount, mesh error, tracker bias, slip, physics spread)."
-        ),
-    ] = True,
-    tcp_baseline: Annotated[
-        bool, typer.Option(help="Also the baseline with the TCP, not the flange, at the hand.")
-    ] = False,
+    out: Path,
+    quick: bool,
+    tasks: str | None,
+    seed: int,
+    snapshots: bool,
+    restart: bool,
+    gaps: bool,
+    tcp_baseline: bool,
 ) -> None:
     """Re-run the paper's experiments in MuJoCo physics on the 7-DoF panda: success with and
     without the approach, Table I, Fig. 7.
@@ -1027,13 +1135,13 @@ def experiment_cmd(
         shutil.rmtree(work)
     except OSError as exc:
         raise InputError(f"cannot write the report: {exc.strerror or exc}", out) from None
-    typer.echo(report_markdown(results, (), note))
-    typer.echo(f"wrote {out}")
+    click.echo(report_markdown(results, (), note))
+    click.echo(f"wrote {out}")
 
 
 def main() -> None:
     """Console entry point."""
-    app(prog_name="demo2robot")
+    app.main(prog_name="demo2robot")
 
 
 if __name__ == "__main__":  # pragma: no cover
