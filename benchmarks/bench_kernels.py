@@ -92,7 +92,7 @@ def solve_seconds(n: int, kernels: Kernels, repeat: int) -> float:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--sizes", type=int, nargs="+", default=[500, 2000, 5000, 10000, 20000], metavar="N"
+        "--sizes", type=int, nargs="+", default=[500, 2000, 5000, 10000, 14000, 20000], metavar="N"
     )
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--check", action="store_true", help="exit 1 if the target fails")

@@ -815,10 +815,10 @@ def compile_kernels() -> float:
 
 
 #: from this many frames on, ``kernels="auto"`` takes numba's kernels: the default (robust)
-#: solve saves more than loading them costs a process
-#: (``benchmarks/bench_kernels.py`` measures the break-even: between 5 000 and 10 000 frames
-#: on 2 cores, where numba's kernels take 0.7 s to load and are 3-4 times faster per solve)
-JIT_FRAMES = 7_000
+#: solve saves more than loading them costs a process (``benchmarks/bench_kernels.py``
+#: measures the break-even: between 10 000 and 14 000 frames on 2 cores, where numba's kernels
+#: take 0.6-1.0 s to load in a fresh process and are about 3 times faster per solve)
+JIT_FRAMES = 12_000
 
 
 def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
