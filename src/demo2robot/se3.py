@@ -28,7 +28,7 @@ FloatArray = NDArray[np.float64]
 
 #: Below this rotation angle (rad) the closed forms are replaced by their Taylor series, and
 #: the inverse Jacobian by its Bernoulli series.
-_SERIES_ANGLE = 0.3
+SERIES_ANGLE = 0.3
 
 
 def hat(v: ArrayLike) -> FloatArray:
@@ -65,18 +65,18 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     * ``d = (t**2 + 2 cos t - 2) / (2 t**4)``
     * ``e = (2 t - 3 sin t + t cos t) / (2 t**5)``
 
-    Below ``_SERIES_ANGLE`` they are summed as their Taylor series up to the 8th power
+    Below ``SERIES_ANGLE`` they are summed as their Taylor series up to the 8th power
     (truncation below 1e-14 relative); above it the closed forms, whose cancellation grows as
     the angle shrinks, keep at least 12 digits.
     """
     theta = np.linalg.norm(phi, axis=-1)
-    small = theta < _SERIES_ANGLE
+    small = theta < SERIES_ANGLE
     z = theta * theta
     if small.all():  # the common case of small errors and steps: the series alone
         return tuple(
             [
                 theta,
-                *(_series(z, k) for k in (_A_SERIES, _B_SERIES, _C_SERIES, _D_SERIES, _E_SERIES)),
+                *(_series(z, k) for k in (A_SERIES, B_SERIES, C_SERIES, D_SERIES, E_SERIES)),
             ]
         )
     t = np.where(small, 1.0, theta)
@@ -88,19 +88,20 @@ def _angle_coefficients(phi: FloatArray) -> tuple[FloatArray, ...]:
     d = (t2 + 2.0 * co - 2.0) / (2.0 * t2 * t2)
     e = (2.0 * t - 3.0 * s + t * co) / (2.0 * t2 * t2 * t)
     if small.any():
-        a = np.where(small, _series(z, _A_SERIES), a)
-        b = np.where(small, _series(z, _B_SERIES), b)
-        d = np.where(small, _series(z, _D_SERIES), d)
-        e = np.where(small, _series(z, _E_SERIES), e)
+        a = np.where(small, _series(z, A_SERIES), a)
+        b = np.where(small, _series(z, B_SERIES), b)
+        d = np.where(small, _series(z, D_SERIES), d)
+        e = np.where(small, _series(z, E_SERIES), e)
     return theta, a, b, c, d, e
 
 
-# Taylor coefficients in z = t^2 of the functions of _angle_coefficients
-_A_SERIES = (1.0 / 2.0, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0, 1.0 / 3628800.0)
-_B_SERIES = (1.0 / 6.0, -1.0 / 120.0, 1.0 / 5040.0, -1.0 / 362880.0, 1.0 / 39916800.0)
-_C_SERIES = (1.0 / 12.0, 1.0 / 720.0, 1.0 / 30240.0, 1.0 / 1209600.0, 1.0 / 47900160.0)
-_D_SERIES = (1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0, 1.0 / 479001600.0)
-_E_SERIES = (1.0 / 120.0, -1.0 / 2520.0, 1.0 / 120960.0, -1.0 / 9979200.0, 1.0 / 1245404160.0)
+#: Taylor coefficients in z = t^2 of the functions ``a .. e`` of :func:`_angle_coefficients`
+#: (also summed by the compiled kernels, :func:`demo2robot.correct.kernels.coefficients`)
+A_SERIES = (1.0 / 2.0, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0, 1.0 / 3628800.0)
+B_SERIES = (1.0 / 6.0, -1.0 / 120.0, 1.0 / 5040.0, -1.0 / 362880.0, 1.0 / 39916800.0)
+C_SERIES = (1.0 / 12.0, 1.0 / 720.0, 1.0 / 30240.0, 1.0 / 1209600.0, 1.0 / 47900160.0)
+D_SERIES = (1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0, 1.0 / 479001600.0)
+E_SERIES = (1.0 / 120.0, -1.0 / 2520.0, 1.0 / 120960.0, -1.0 / 9979200.0, 1.0 / 1245404160.0)
 
 
 def _series(z: FloatArray, coefficients: tuple[float, ...]) -> FloatArray:
@@ -113,12 +114,12 @@ def _series(z: FloatArray, coefficients: tuple[float, ...]) -> FloatArray:
 
 def _log_coefficient(theta: FloatArray) -> FloatArray:
     """``1/t^2 - (1 + cos t) / (2 t sin t)``, the coefficient of ``hat^2`` in ``V^-1``."""
-    small = theta < _SERIES_ANGLE
+    small = theta < SERIES_ANGLE
     if small.all():
-        return _series(theta * theta, _C_SERIES)
+        return _series(theta * theta, C_SERIES)
     t = np.where(small, 1.0, theta)
     c = 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
-    return np.where(small, _series(theta * theta, _C_SERIES), c)
+    return np.where(small, _series(theta * theta, C_SERIES), c)
 
 
 def cross3(p: FloatArray, q: FloatArray) -> FloatArray:
@@ -239,7 +240,7 @@ def right_jacobian_inv(xi: ArrayLike) -> FloatArray:
     theta = np.linalg.norm(x[:, 3:], axis=1)
     # the series also converges in the translation part for any rho: ad's eigenvalues are
     # 0 and +-i theta, so only the angle bounds the truncation error
-    large = theta >= _SERIES_ANGLE
+    large = theta >= SERIES_ANGLE
     if not large.any():
         return _right_jacobian_inv_series(x)
     out = np.empty((len(x), 6, 6))

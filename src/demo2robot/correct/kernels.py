@@ -29,7 +29,9 @@ from demo2robot.correct.arrays import COST, GRADIENT, NORMAL  # what accumulate 
 
 #: Below this rotation angle (rad) the coefficients are summed as Taylor series up to the
 #: 8th power (truncation below 1e-14 relative); above it the closed forms, whose cancellation
-#: grows as the angle shrinks, keep at least 12 digits.
+#: grows as the angle shrinks, keep at least 12 digits. The switch and the series are
+#: :mod:`demo2robot.se3`'s (``SERIES_ANGLE``, ``A_SERIES`` ..), written out here: numba bakes
+#: a global into the compiled code, and its cache is renewed when this file changes, not se3.
 SERIES_ANGLE = 0.3
 
 
