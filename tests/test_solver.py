@@ -530,3 +530,15 @@ def test_the_separator_is_the_free_frame_nearest_the_middle(monkeypatch):
     assert cut(100, [44, 47, 62]) == 43  # 44 .. 62 taken, the gaps between its edges too
     assert cut(100, range(20, 80)) is None  # the middle half is taken
     assert cut(5) is None  # two frames on either side at least: too short
+
+
+def test_auto_takes_numbas_kernels_from_jit_frames_on():
+    """The choice depends on the chain's length only (the same sums in any process)."""
+    from demo2robot.correct import arrays, solver
+
+    assert solver.kernels_for("auto", solver.JIT_FRAMES - 1) is arrays
+    assert solver.kernels_for("auto", solver.JIT_FRAMES).__name__ == "demo2robot.correct.kernels"
+    assert solver.kernels_for("numpy", 10 * solver.JIT_FRAMES) is arrays
+    assert solver.kernels_for("numba", 3).__name__ == "demo2robot.correct.kernels"
+    with pytest.raises(ValueError, match="kernels"):
+        SolverOptions(kernels="gpu")  # type: ignore[arg-type]

@@ -2,14 +2,14 @@
 
 The same functions, with the same arguments and results, as :mod:`demo2robot.correct.kernels`
 (read their documentation there), written the other way: :func:`accumulate` takes all edges
-of a kind at once as stacks of 6 x 6 matrices (numpy's stacked ``matmul``, about a
-microsecond per 6 x 6 product), and the banded Cholesky factor and its triangular solves are
-LAPACK's ``dpbtrf`` and ``dtbtrs`` (through scipy), which take the band in the kernels' storage
-as it lies in memory (``band[j, d] = A[j + d, j]`` is LAPACK's lower band storage, transposed).
+of a kind at once as stacks of 6 x 6 matrices (numpy's stacked ``matmul``, under 0.1 us per
+6 x 6 product), and the banded Cholesky factor and its triangular solves are LAPACK's
+``dpbtrf`` and ``dtbtrs`` (through scipy), which take the band in the kernels' storage as it
+lies in memory (``band[j, d] = A[j + d, j]`` is LAPACK's lower band storage, transposed).
 
-The compiled kernels are faster per iteration (2-4 times on 2 cores), but a process pays
-about a second to import numba and load them from its cache before their first iteration,
-more than the whole correction of a few thousand frames takes here; the solver takes these
+The compiled kernels are about 3 times faster per solve on 2 cores, but a process pays
+0.6-1.2 s to import numba and load them from its cache before their first iteration, more
+than the whole correction of several thousand frames takes here; the solver takes these
 unless the compiled ones pay for their start-up (:func:`demo2robot.correct.solver.kernels_for`).
 """
 
@@ -213,9 +213,11 @@ def accumulate(
         return 0.0
     # the rows of the frames [lo, hi) are written, the others (the edges between two parts)
     # added to
+    first, last = min(int(f[0]) for f in reached), max(int(f[-1]) for f in reached)
     own_rows = lo < hi
-    f0 = lo if own_rows else min(int(f[0]) for f in reached)
-    f1 = hi if own_rows else max(int(f[-1]) for f in reached) + 1
+    if own_rows and (first < lo or last >= hi):
+        raise ValueError(f"edges reach frames {first}..{last} outside the part [{lo}, {hi})")
+    f0, f1 = (lo, hi) if own_rows else (first, last + 1)
     frames = f1 - f0 if normal else 0
     # the blocks of a frame's hand or object (at 2 f + side), of its object-hand coupling,
     # and of the next frame's hand or object coupling to it (at 2 f + side)

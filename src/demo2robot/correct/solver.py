@@ -100,8 +100,8 @@ class SolverOptions:
     kernels : {"auto", "numpy", "numba"}
         Who computes the edges' terms and the banded factor: numpy and LAPACK
         (:mod:`demo2robot.correct.arrays`), or numba's compiled kernels
-        (:mod:`demo2robot.correct.kernels`), 3-4 times faster per iteration but most of a
-        second to import and load in each process. ``"auto"`` (:func:`kernels_for`) takes the
+        (:mod:`demo2robot.correct.kernels`), about 3 times faster per solve on 2 cores but
+        0.6-1.2 s to import and load in each process. ``"auto"`` (:func:`kernels_for`) takes the
         compiled ones for chains long enough to pay for loading them. The answers agree to
         rounding.
     """
@@ -399,7 +399,7 @@ def _accumulate(
     disjoint rows of the gradient and the band, each into its own grasp blocks (summed after);
     the binary edges between parts follow. ``reuse``: a band that is not needed any more, to
     hold the new one (its memory is touched already, and two bands of a long demonstration are
-    hundreds of MB). The kernel zeroes each part's rows of the band as it reaches them."""
+    hundreds of MB). The kernels overwrite each part's rows of the band themselves."""
     n, k, mg = edges.n, edges.k, len(edges.g_frame)
     normal = mode == arrays.NORMAL
     kernels = edges.kernels
