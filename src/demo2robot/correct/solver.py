@@ -866,6 +866,13 @@ def solve(
     """
     opt = options or SolverOptions()
     kernels = kernels_for(opt.kernels, problem.n_frames)  # loaded before the clock starts
+    log.debug(
+        "LM on %d frames with the %s kernels (kernels=%s, JIT_FRAMES %d)",
+        problem.n_frames,
+        "numpy" if kernels is arrays else "numba",
+        opt.kernels,
+        JIT_FRAMES,
+    )
     # numpy's few products here are small; OpenBLAS's threads would spin after each, taking
     # the CPUs from the solver's own threads (measured: 0.36-0.43 s instead of 0.29 s at 10 000
     # frames on 2 cores, with twice the CPU time)
