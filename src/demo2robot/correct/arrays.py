@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from demo2robot.se3 import SE3, _angle_coefficients, hat
+from demo2robot.se3 import SE3, _angle_coefficients, between, hat
 
 FloatArray = NDArray[np.float64]
 
@@ -98,10 +98,10 @@ def _jacobian(L: FloatArray, e: FloatArray) -> FloatArray:
     return J
 
 
-def _residual(R: FloatArray, t: FloatArray, L: FloatArray) -> tuple[float, FloatArray, FloatArray]:
-    """The cost of the edges with error poses ``(R, t)`` and square-root informations ``L``,
-    their errors ``e = Log(E)`` and whitened residuals ``r = L e``."""
-    e = SE3(R, t).log()
+def _residual(E: SE3, L: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+    """The cost of the edges with error poses ``E`` and square-root informations ``L``, their
+    errors ``e = Log(E)`` and whitened residuals ``r = L e``."""
+    e = E.log()
     r = np.matmul(L, e[:, :, None])[:, :, 0]
     return 0.5 * float(np.sum(r * r)), e, r
 
@@ -113,25 +113,26 @@ def _derivatives(L: FloatArray, e: FloatArray, r: FloatArray) -> tuple[FloatArra
     return J, np.matmul(r[:, None, :], J)[:, 0]  # g' = r' J: no transposed operand
 
 
-def _minus(J: FloatArray, R: FloatArray, t: FloatArray) -> FloatArray:
-    """``-J Ad(T^-1)`` for ``T = (R, t)``, with ``Ad(T^-1) = [[R', -R' hat(t)], [0, R']]``
+def _minus(J: FloatArray, T: SE3) -> FloatArray:
+    """``-J Ad(T^-1)``, with ``Ad(T^-1) = [[R', -R' hat(t)], [0, R']]`` for ``T = (R, t)``
     built as a stack (one product of contiguous stacks is faster than those of the blocks)."""
-    Rt = R.transpose(0, 2, 1)
+    Rt = T.rotation.transpose(0, 2, 1)
     ad = np.zeros(J.shape)
     ad[:, :3, :3] = Rt
     ad[:, 3:, 3:] = Rt
-    ad[:, :3, 3:] = np.matmul(Rt, hat(t))
+    ad[:, :3, 3:] = np.matmul(Rt, hat(T.translation))
     ad[:, :3, 3:] *= -1.0
     return -np.matmul(J, ad)
 
 
-def _first_gradient(R: FloatArray, t: FloatArray, g: FloatArray) -> FloatArray:
+def _first_gradient(T: SE3, g: FloatArray) -> FloatArray:
     """``-Ad(T^-1)' g = -(R g1, t x R g1 + R g2)`` for ``T = (R, t)``: the gradient of the
     vertex whose Jacobian is :func:`_minus`."""
+    R = T.rotation
     a = np.matmul(R, g[:, :3, None])[:, :, 0]
     out = np.empty_like(g)
     np.negative(a, out=out[:, :3])
-    out[:, 3:] = -(np.cross(t, a) + np.matmul(R, g[:, 3:, None])[:, :, 0])
+    out[:, 3:] = -(np.cross(T.translation, a) + np.matmul(R, g[:, 3:, None])[:, :, 0])
     return out
 
 
@@ -154,21 +155,6 @@ def _add(target: FloatArray, index: NDArray[np.intp], values: FloatArray) -> Non
         target[index] += values
     else:
         np.add.at(target, index, values)
-
-
-def _between(
-    Ra: FloatArray, ta: FloatArray, Rb: FloatArray, tb: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """``a^-1 b``."""
-    Rt = Ra.transpose(0, 2, 1)
-    return np.matmul(Rt, Rb), np.matmul(Rt, (tb - ta)[:, :, None])[:, :, 0]
-
-
-def _compose(
-    Ra: FloatArray, ta: FloatArray, Rb: FloatArray, tb: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """``a b``."""
-    return np.matmul(Ra, Rb), np.matmul(Ra, tb[:, :, None])[:, :, 0] + ta
 
 
 def accumulate(
@@ -227,10 +213,10 @@ def accumulate(
         np.zeros((2 * frames, 6, 6)),
     )
     per_vertex = grad.reshape(-1, 6)  # row 2 f + side
+    X = SE3(XR, Xt)
     cost = 0.0
     if len(u_vertex):
-        R, t = _compose(u_R, u_t, XR[u_vertex], Xt[u_vertex])
-        part, e, r = _residual(R, t, u_L)
+        part, e, r = _residual(SE3(u_R, u_t) @ X[u_vertex], u_L)
         cost += part
         if mode != COST:
             J, g = _derivatives(u_L, e, r)
@@ -239,34 +225,33 @@ def accumulate(
             if normal:
                 _add(own, at - 2 * f0, _atb(J, J))
     if len(b_vertex):
-        TR, Tt = _between(XR[b_vertex], Xt[b_vertex], XR[b_vertex + 1], Xt[b_vertex + 1])
-        R, t = _compose(b_R, b_t, TR, Tt)
-        part, e, r = _residual(R, t, b_L)
+        T = between(X[b_vertex], X[b_vertex + 1])
+        part, e, r = _residual(SE3(b_R, b_t) @ T, b_L)
         cost += part
         if mode != COST:
             J, g = _derivatives(b_L, e, r)
             at = 2 * (b_vertex % n) + b_vertex // n
             _add(per_vertex, at + 2, g)
-            _add(per_vertex, at, _first_gradient(TR, Tt, g))
+            _add(per_vertex, at, _first_gradient(T, g))
             if normal:
-                Jm = _minus(J, TR, Tt)
+                Jm = _minus(J, T)
                 _add(own, at - 2 * f0, _atb(Jm, Jm))
                 _add(own, at + 2 - 2 * f0, _atb(J, J))
                 _add(nxt, at - 2 * f0, _atb(J, Jm))
     if len(g_frame):
         f = g_frame
-        TR, Tt = _between(XR[n + f], Xt[n + f], XR[f], Xt[f])  # O^-1 H
-        ER, Et = _between(GR[g_segment], Gt[g_segment], TR, Tt)
-        part, e, r = _residual(ER, Et, g_L)
+        T = between(X[n + f], X[f])  # O^-1 H
+        E = between(SE3(GR, Gt)[g_segment], T)
+        part, e, r = _residual(E, g_L)
         cost += part
         if mode != COST:
             J, g = _derivatives(g_L, e, r)
             _add(per_vertex, 2 * f, g)
-            _add(per_vertex, 2 * f + 1, _first_gradient(TR, Tt, g))
-            np.add.at(grad_g, g_segment, _first_gradient(ER, Et, g))
+            _add(per_vertex, 2 * f + 1, _first_gradient(T, g))
+            np.add.at(grad_g, g_segment, _first_gradient(E, g))
             if normal:
-                Jm = _minus(J, TR, Tt)  # O: -J Ad((O^-1 H)^-1)
-                JG = _minus(J, ER, Et)  # G: -J Ad(E^-1)
+                Jm = _minus(J, T)  # O: -J Ad((O^-1 H)^-1)
+                JG = _minus(J, E)  # G: -J Ad(E^-1)
                 fl = f - f0
                 _add(own, 2 * fl, _atb(J, J))
                 _add(own, 2 * fl + 1, _atb(Jm, Jm))
@@ -293,7 +278,8 @@ def retract(
 ) -> None:
     """``(R_out, t_out)[i] = (R, t)[i] @ Exp(delta[i])`` for every row."""
     E = SE3.exp(delta) if len(delta) else SE3(np.zeros((0, 3, 3)), np.zeros((0, 3)))
-    R_out[:], t_out[:] = _compose(R, t, E.rotation, E.translation)
+    moved = SE3(R, t) @ E
+    R_out[:], t_out[:] = moved.rotation, moved.translation
 
 
 def band_reverse(band: FloatArray) -> None:

@@ -35,7 +35,6 @@ import itertools
 import logging
 import math
 import os
-import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, ThreadPoolExecutor
@@ -833,7 +832,9 @@ def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
     if choice == "numpy":
         return arrays
     compile_kernels()
-    return sys.modules["demo2robot.correct.kernels"]
+    from demo2robot.correct import kernels  # imported (and loaded) by compile_kernels
+
+    return kernels
 
 
 #: ``reweight(hand, obj)``: new weights of the unary edges (hand edges, then object edges) at
