@@ -101,8 +101,13 @@ def dense_of_band(band):
 
 
 @BOTH
-@given(st.integers(1, 40), st.integers(0, 6), st.integers(0, 2**32 - 1))
-def test_band_cholesky_and_its_solves_match_dense_linear_algebra(kern, N, kd, seed):
+@given(
+    st.integers(1, 40),
+    st.one_of(st.integers(0, 6), st.just(kernels.KD)),  # KD: the loops of constant length
+    st.sampled_from([1, 2, 6]),
+    st.integers(0, 2**32 - 1),
+)
+def test_band_cholesky_and_its_solves_match_dense_linear_algebra(kern, N, kd, c, seed):
     rng = np.random.default_rng(seed)
     # a banded SPD matrix: M M' + I with M lower banded
     M = np.tril(np.triu(rng.normal(size=(N, N)), -kd))
@@ -114,12 +119,58 @@ def test_band_cholesky_and_its_solves_match_dense_linear_algebra(kern, N, kd, se
     assert kern.band_cholesky(band) == 0
     L = np.tril(dense_of_band(band))  # the factor, read back from the band
     np.testing.assert_allclose(L, np.linalg.cholesky(A), atol=1e-10)
-    b = rng.normal(size=(N, 2))
-    y = np.empty((N, 2))
+    b = rng.normal(size=(N, c))
+    y = np.empty((N, c))
     assert kern.band_forward(band, b, y, 0.0) == N
-    x = y[:, 0].copy()
+    np.testing.assert_allclose(L @ y, b, atol=1e-8)
+    x = y[:, -1].copy()
     kern.band_backward(band, x)
-    np.testing.assert_allclose(A @ x, b[:, 0], atol=1e-8)
+    np.testing.assert_allclose(A @ x, b[:, -1], atol=1e-8)
+
+
+def test_the_kernels_constant_band_is_the_solvers():
+    from demo2robot.correct import solver
+
+    assert kernels.KD == numpy_kernels._KD == solver.BANDWIDTH
+
+
+@BOTH
+@given(st.integers(0, 8), st.integers(0, 2**32 - 1))
+def test_unary_errors_are_the_logs_of_the_measured_poses(kern, m, seed):
+    rng = np.random.default_rng(seed)
+    X = SE3.exp(rng.normal(scale=1.0, size=(5, 6)))
+    Z = SE3.exp(rng.normal(scale=1.0, size=(m, 6)))
+    vertex = rng.integers(0, 5, size=m).astype(np.intp)
+    Zi = Z.inv()
+    out = np.full((m, 6), np.nan)
+    kern.unary_errors(
+        X.rotation, X.translation, vertex, np.ascontiguousarray(Zi.rotation), Zi.translation, out
+    )
+    # Z Exp(e) = X: checked through the exponential, not the logarithm the kernels take
+    moved = Z @ SE3.exp(out)
+    np.testing.assert_allclose(moved.rotation, X[vertex].rotation, atol=1e-12)
+    np.testing.assert_allclose(moved.translation, X[vertex].translation, atol=1e-12)
+
+
+def test_lapack_loaded_alone_factors_and_solves():
+    """The LAPACK module the numpy kernels load without scipy.linalg's package (a fresh
+    process loads no scipy.linalg: test_startup) against dense numpy algebra."""
+    alone = numpy_kernels._flapack_alone()
+    assert alone is not None
+    rng = np.random.default_rng(3)
+    M = np.tril(np.triu(rng.normal(size=(9, 9)), -2))
+    A = M @ M.T + np.eye(9)
+    ab = np.array([np.concatenate([np.diagonal(A, -d), np.zeros(d)]) for d in range(3)])
+    factor, info = alone.dpbtrf(ab, lower=1)
+    assert info == 0
+    L = np.zeros((9, 9))
+    for d in range(3):
+        L += np.diag(factor[d, : 9 - d], -d)
+    np.testing.assert_allclose(L, np.linalg.cholesky(A), atol=1e-12)
+    b = rng.normal(size=(9, 2))
+    y, info = alone.dtbtrs(factor, b, uplo="L")
+    assert info == 0
+    np.testing.assert_allclose(L @ y, b, atol=1e-12)
 
 
 @BOTH

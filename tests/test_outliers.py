@@ -185,6 +185,33 @@ def test_the_robust_solve_ends_at_a_fixed_point_of_its_weights():
     assert summary.final_cost >= summary.initial_cost * (1 - 1e-6)
 
 
+@pytest.mark.parametrize("kernel", ["cauchy", "none"])
+def test_every_normal_matrix_the_solve_builds_is_factored(kernel, monkeypatch):
+    """A normal matrix costs most of an iteration: none is built that new weights make stale
+    before it is factored (a trial under a robust kernel brings its cost only)."""
+    from demo2robot.correct import arrays, solver
+
+    d = simulate("drawer", 1, tracker=TrackerOptions(hand_outliers=0.03, object_outliers=0.05))
+    options = PipelineOptions(correct=CorrectOptions(robust=RobustOptions(kernel=kernel)))
+    problem = correct_trajectories(d.hand, d.object, options).result.problem
+    built, factored = [], []
+    accumulate, factorize = solver._accumulate, solver._factorize
+
+    def counted_accumulate(edges, V, mode, *rest):
+        built.append(mode == arrays.NORMAL)
+        return accumulate(edges, V, mode, *rest)
+
+    def counted_factorize(*args, **kwargs):
+        factored.append(True)
+        return factorize(*args, **kwargs)
+
+    monkeypatch.setattr(solver, "_accumulate", counted_accumulate)
+    monkeypatch.setattr(solver, "_factorize", counted_factorize)
+    fit = solve_robust(problem, RobustOptions(kernel=kernel))
+    assert fit.summary.converged and (fit.rounds >= 1 or kernel == "none")
+    assert sum(built) == len(factored) >= 2
+
+
 def test_correct_on_the_command_line_reports_and_unmarks_the_outliers(tmp_path):
     d = simulate("door", 2, tracker=TrackerOptions(hand_outliers=0.03, object_outliers=0.05))
     write_demonstration(d, tmp_path / "demo")

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_compiled import C_COMPILER, needs_compiler
 
 from demo2robot.correct import (
     ChainEdges,
@@ -19,14 +20,18 @@ from demo2robot.se3 import SE3
 EYE6 = np.eye(6)
 
 
-@pytest.fixture(params=["numpy", "numba"])
+@pytest.fixture(params=["numpy", "compiled", "numba"])
 def kernels(request, monkeypatch):
-    """The test with each of the solver's kernels (numpy and LAPACK, numba's compiled ones):
-    every solve, linearization and cost takes them, whatever ``SolverOptions.kernels`` says."""
-    from demo2robot.correct import solver
+    """The test with each of the solver's kernels (numpy and LAPACK, numba's compiled ahead of
+    time and just in time): every solve, linearization and cost takes them, whatever
+    ``SolverOptions.kernels`` says."""
+    from demo2robot.correct import compiled, solver
 
+    if request.param == "compiled" and C_COMPILER is None:
+        pytest.skip("no C compiler to build the compiled kernels with")
     chosen = solver.kernels_for(request.param, 0)
-    assert chosen.__name__.endswith("arrays" if request.param == "numpy" else "kernels")
+    expected = {"numpy": "arrays", "compiled": compiled.PREFIX, "numba": "kernels"}
+    assert expected[request.param] in chosen.__name__
     monkeypatch.setattr(solver, "kernels_for", lambda choice, n_frames: chosen)
     return chosen
 
@@ -532,13 +537,18 @@ def test_the_separator_is_the_free_frame_nearest_the_middle(monkeypatch):
     assert cut(5) is None  # two frames on either side at least: too short
 
 
-def test_auto_takes_numbas_kernels_from_jit_frames_on():
-    """The choice depends on the chain's length only (the same sums in any process)."""
-    from demo2robot.correct import arrays, solver
+@needs_compiler
+def test_auto_takes_the_compiled_kernels_from_compiled_frames_on(monkeypatch):
+    """The choice depends on the chain's length only (the same sums in any process); where the
+    kernels cannot be compiled ahead of time, numba's just-in-time ones serve."""
+    from demo2robot.correct import arrays, compiled, solver
 
-    assert solver.kernels_for("auto", solver.JIT_FRAMES - 1) is arrays
-    assert solver.kernels_for("auto", solver.JIT_FRAMES).__name__ == "demo2robot.correct.kernels"
-    assert solver.kernels_for("numpy", 10 * solver.JIT_FRAMES) is arrays
+    frames = solver.COMPILED_FRAMES
+    assert solver.kernels_for("auto", frames - 1) is arrays
+    assert compiled.built(solver.kernels_for("auto", frames))
+    assert solver.kernels_for("numpy", 10 * frames) is arrays
     assert solver.kernels_for("numba", 3).__name__ == "demo2robot.correct.kernels"
+    monkeypatch.setattr(compiled, "load", lambda build=True: None)
+    assert solver.kernels_for("compiled", 3).__name__ == "demo2robot.correct.kernels"
     with pytest.raises(ValueError, match="kernels"):
         SolverOptions(kernels="gpu")  # type: ignore[arg-type]

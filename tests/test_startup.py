@@ -5,11 +5,14 @@ import json
 import subprocess
 import sys
 
+from test_compiled import needs_compiler
+
 #: the heavy libraries that the correction never needs; among them the parts of scipy that
 #: demo2robot used to import (each brings scipy._lib._util, with numpy.f2py and numpy.testing:
-#: a quarter of a second). scipy.linalg is imported when the solver first factors (LAPACK's
-#: banded Cholesky), so that only the imports are checked for it (below)
+#: a quarter of a second). The solver's first factor loads scipy.linalg's LAPACK module
+#: without its package (demo2robot.correct.arrays._lapack)
 HEAVY = (
+    "scipy.linalg",
     "scipy.spatial",
     "scipy.optimize",
     "scipy.sparse",
@@ -38,7 +41,7 @@ def imported_by(code: str, watched: tuple[str, ...] = HEAVY) -> set[str]:
 
 def test_the_correction_imports_nothing_heavy():
     code = "from demo2robot.pipeline import correct_files, write_outputs"
-    assert imported_by(code, (*HEAVY, "scipy.linalg")) == set()
+    assert imported_by(code) == set()
 
 
 def test_the_cli_imports_not_even_numpy_before_a_command_runs():
@@ -51,20 +54,35 @@ def test_the_probe_sees_a_heavy_import():
     assert "gmr" in imported_by("import demo2robot.motion")
 
 
-def run_correct(out, jit_frames=None):
+def test_the_solver_imports_scipy_linalg_where_its_lapack_module_does_not_load_alone():
+    factor = (
+        "import numpy as np\nfrom demo2robot.correct import arrays\n{}"
+        "band = np.array([[4.0, 2.0], [3.0, 0.0]])\n"
+        "assert arrays.band_cholesky(band) == 0 and abs(band[1, 0] - 2 ** 0.5) < 1e-15\n"
+    )
+    assert imported_by(factor.format(""), ("scipy.linalg",)) == set()
+    unloadable = "arrays._flapack_alone = lambda: None\n"
+    assert imported_by(factor.format(unloadable), ("scipy.linalg",)) == {"scipy.linalg"}
+
+
+def run_correct(out, kernels="auto"):
     """Python source that runs ``demo2robot correct`` on the bundled example into ``out`` and
-    fails unless it exits 0; with ``jit_frames``, the solver's ``JIT_FRAMES`` set to it first
-    (0: it takes numba's kernels whatever the length)."""
+    fails unless it exits 0, with the solver's kernels: ``auto`` (numpy's, for this length),
+    ``compiled`` (ahead of time, whatever the length) or ``numba`` (just in time: those the
+    solver falls back to where the compiled ones cannot be built)."""
     from demo2robot.example import example_folder
 
     demo = example_folder()
-    jit = (
-        ""
-        if jit_frames is None
-        else (f"from demo2robot.correct import solver\nsolver.JIT_FRAMES = {jit_frames}\n")
-    )
+    forced = {
+        "auto": "",
+        "compiled": "from demo2robot.correct import solver\nsolver.COMPILED_FRAMES = 0\n",
+        "numba": (
+            "from demo2robot.correct import compiled, solver\nsolver.COMPILED_FRAMES = 0\n"
+            "compiled.load = lambda build=True: None\n"
+        ),
+    }[kernels]
     return (
-        f"import sys\n{jit}from demo2robot.cli import main\n"
+        f"import sys\n{forced}from demo2robot.cli import main\n"
         f"sys.argv = ['demo2robot', 'correct', {str(demo / 'hand.tum')!r}, "
         f"{str(demo / 'object.tum')!r}, '-o', {str(out)!r}]\n"
         "try:\n    main()\nexcept SystemExit as stop:\n    assert not stop.code, stop.code\n"
@@ -76,11 +94,16 @@ def test_a_whole_correct_command_imports_nothing_heavy(tmp_path):
     assert (tmp_path / "out").is_dir()
 
 
-def test_a_short_correction_loads_no_numba(tmp_path):
-    """The bundled example (a few hundred stamps) is corrected by the numpy kernels: numba's
-    second of start-up would be most of the command's time; the probe sees numba otherwise."""
-    assert imported_by(run_correct(tmp_path / "numpy"), ("numba",)) == set()
-    assert imported_by(run_correct(tmp_path / "numba", jit_frames=0), ("numba",)) == {"numba"}
+@needs_compiler
+def test_no_correction_imports_numba_once_its_kernels_are_compiled(tmp_path):
+    """The bundled example (a few hundred stamps) is corrected by the numpy kernels, a long
+    demonstration by the compiled ones; neither imports numba (a second of start-up) once they
+    are built. The probe sees numba where the just-in-time kernels serve."""
+    watched = ("numba", "llvmlite")
+    assert imported_by(run_correct(tmp_path / "numpy"), watched) == set()
+    imported_by(run_correct(tmp_path / "build", "compiled"), watched)  # builds them if need be
+    assert imported_by(run_correct(tmp_path / "compiled", "compiled"), watched) == set()
+    assert "numba" in imported_by(run_correct(tmp_path / "numba", "numba"), watched)
 
 
 def numba_cache_counts(out):
@@ -99,7 +122,7 @@ def numba_cache_counts(out):
         "print(json.dumps([hits, misses]))"
     )
     stdout = subprocess.run(
-        [sys.executable, "-c", run_correct(out, jit_frames=0) + count],
+        [sys.executable, "-c", run_correct(out, "numba") + count],
         capture_output=True,
         text=True,
         check=True,

@@ -4,16 +4,26 @@ The same functions, with the same arguments and results, as :mod:`demo2robot.cor
 (read their documentation there), written the other way: :func:`accumulate` takes all edges
 of a kind at once as stacks of 6 x 6 matrices (numpy's stacked ``matmul``, under 0.1 us per
 6 x 6 product), and the banded Cholesky factor and its triangular solves are LAPACK's
-``dpbtrf`` and ``dtbtrs`` (through scipy), which take the band in the kernels' storage as it
-lies in memory (``band[j, d] = A[j + d, j]`` is LAPACK's lower band storage, transposed).
+``dpbtrf`` and ``dtbtrs`` (scipy's: :func:`_lapack`), which take the band in the kernels'
+storage as it lies in memory (``band[j, d] = A[j + d, j]`` is LAPACK's lower band storage,
+transposed).
 
-The compiled kernels are about 3 times faster per solve on 2 cores, but a process pays
-0.6-1.2 s to import numba and load them from its cache before their first iteration, more
-than the whole correction of several thousand frames takes here; the solver takes these
-unless the compiled ones pay for their start-up (:func:`demo2robot.correct.solver.kernels_for`).
+The compiled kernels are 2.5-3 times faster per solve on 2 cores. Just in time they cost each
+process 0.6-1.2 s to import numba and load them from its cache; ahead of time
+(:mod:`demo2robot.correct.compiled`) they import in milliseconds, but their first use on a
+machine builds them. The solver takes these for short chains
+(:func:`demo2robot.correct.solver.kernels_for`).
 """
 
 from __future__ import annotations
+
+import functools
+import importlib.machinery
+import importlib.util
+import os
+import sys
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -273,6 +283,19 @@ def accumulate(
     return cost
 
 
+def unary_errors(
+    XR: FloatArray,
+    Xt: FloatArray,
+    u_vertex: NDArray[np.intp],
+    u_R: FloatArray,
+    u_t: FloatArray,
+    out: FloatArray,
+) -> None:
+    """:func:`demo2robot.correct.kernels.unary_errors`."""
+    if len(u_vertex):
+        out[:] = (SE3(u_R, u_t) @ SE3(XR, Xt)[u_vertex]).log()
+
+
 def retract(
     R: FloatArray, t: FloatArray, delta: FloatArray, R_out: FloatArray, t_out: FloatArray
 ) -> None:
@@ -289,6 +312,46 @@ def band_reverse(band: FloatArray) -> None:
         band[: N - d, d] = band[: N - d, d][::-1].copy()
 
 
+def _flapack_alone() -> ModuleType | None:
+    """scipy.linalg's compiled LAPACK module, loaded without its package; None where it is
+    not found or does not load."""
+    scipy = importlib.util.find_spec("scipy")
+    if scipy is None or not scipy.submodule_search_locations:
+        return None
+    where = [os.path.join(p, "linalg") for p in scipy.submodule_search_locations]
+    found = importlib.machinery.PathFinder.find_spec("_flapack", where)
+    if found is None or found.origin is None:
+        return None
+    spec = importlib.util.spec_from_file_location("scipy.linalg._flapack", found.origin)
+    if spec is None or spec.loader is None:
+        return None
+    try:
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    except (ImportError, OSError):
+        return None
+    return module
+
+
+@functools.cache
+def _lapack() -> Any:
+    """scipy's LAPACK routines (``dpbtrf``, ``dtbtrs``: those :mod:`scipy.linalg.lapack`
+    exports), at the first factor.
+
+    Unless scipy.linalg is imported already, its compiled LAPACK module is loaded by itself,
+    in about 5 ms (:func:`_flapack_alone`): importing the package takes 0.13-0.25 s on 2 cores
+    (it brings scipy's array-API layer, and with it numpy.f2py and numpy.testing), as long as
+    the bundled example's whole correction. Where that module cannot be loaded alone, the
+    package is imported.
+    """
+    module = None if "scipy.linalg" in sys.modules else _flapack_alone()
+    if module is not None:
+        return module
+    from scipy.linalg import lapack
+
+    return lapack
+
+
 def band_cholesky(band: FloatArray, lam: float = 0.0, floor: float = 0.0) -> int:
     """:func:`demo2robot.correct.kernels.band_cholesky`, by LAPACK's ``dpbtrf``."""
     if lam:
@@ -296,9 +359,7 @@ def band_cholesky(band: FloatArray, lam: float = 0.0, floor: float = 0.0) -> int
         x += lam * np.maximum(x, floor)
     if band.shape[0] == 0:
         return 0
-    from scipy.linalg import lapack  # here: importing scipy.linalg takes 0.2 s
-
-    factor, info = lapack.dpbtrf(band.T, lower=1, overwrite_ab=1)
+    factor, info = _lapack().dpbtrf(band.T, lower=1, overwrite_ab=1)
     if not np.may_share_memory(factor, band):  # not factored in place (never with C order)
         band[:] = factor.T
     if info != 0:
@@ -308,9 +369,7 @@ def band_cholesky(band: FloatArray, lam: float = 0.0, floor: float = 0.0) -> int
 
 
 def _tbtrs(L: FloatArray, b: FloatArray, trans: str) -> FloatArray:
-    from scipy.linalg import lapack
-
-    x, info = lapack.dtbtrs(L.T, b, uplo="L", trans=trans, diag="N")
+    x, info = _lapack().dtbtrs(L.T, b, uplo="L", trans=trans, diag="N")
     if info != 0:
         raise ValueError(f"dtbtrs: argument {-info} illegal")
     return np.asarray(x)

@@ -63,12 +63,18 @@ class RobustOptions:
             raise ValueError("need 0 < width < gross and tolerance > 0")
 
 
+def whitened_norms(sqrt_info: FloatArray, errors: FloatArray) -> FloatArray:
+    """``|L e|`` of each edge's square-root information ``L`` (m, 6, 6) and error ``e`` (m, 6)."""
+    if not len(errors):
+        return np.zeros(0)
+    return np.asarray(np.linalg.norm(np.einsum("kij,kj->ki", sqrt_info, errors), axis=1))
+
+
 def residual_norms(edges: UnaryEdges, poses: SE3) -> FloatArray:
     """Whitened residual norm ``|L Log(Z^-1 X)|`` of every unary edge at ``poses``, (m,)."""
     if not len(edges.index):
         return np.zeros(0)
-    e = (edges.measurement.inv() @ poses[edges.index]).log()
-    return np.asarray(np.linalg.norm(np.einsum("kij,kj->ki", edges.sqrt_info, e), axis=1))
+    return whitened_norms(edges.sqrt_info, (edges.measurement.inv() @ poses[edges.index]).log())
 
 
 def weights(r: FloatArray, options: RobustOptions) -> FloatArray:
@@ -127,11 +133,11 @@ def solve_robust(
     current = np.ones(n_hand + len(problem.object_prior.index))
     changes = [0]
 
-    def reweight(hand: SE3, obj: SE3) -> FloatArray | None:
+    def reweight(errors: FloatArray) -> FloatArray | None:
         new = np.concatenate(
             [
-                weights(residual_norms(problem.hand_prior, hand), opt),
-                weights(residual_norms(problem.object_prior, obj), opt),
+                weights(whitened_norms(problem.hand_prior.sqrt_info, errors[:n_hand]), opt),
+                weights(whitened_norms(problem.object_prior.sqrt_info, errors[n_hand:]), opt),
             ]
         )
         if np.abs(new - current).max(initial=0.0) <= opt.tolerance:

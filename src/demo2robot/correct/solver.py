@@ -21,7 +21,8 @@ Levenberg–Marquardt damping (Marquardt's scaling of the diagonal) is added to 
 before the elimination. Residuals, the exact Jacobians, the gradient and the Gauss–Newton
 blocks come from one pass over the edges, and the banded factor and its solves from the same
 kernels: numpy's and LAPACK's (:mod:`demo2robot.correct.arrays`), or numba's compiled ones
-(:mod:`demo2robot.correct.kernels`) where they pay for their start-up (:func:`kernels_for`). After
+(:mod:`demo2robot.correct.kernels`: ahead of time, :mod:`demo2robot.correct.compiled`, or just
+in time) where they pay (:func:`kernels_for`). After
 ``SolverOptions.fresh_steps`` accepted steps the factor is reused while the steps keep their
 promise; the gradient stays exact, so this changes the way to the optimum, not the optimum.
 """
@@ -46,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from demo2robot.correct import arrays
+from demo2robot.correct import arrays, compiled
 from demo2robot.correct.problem import (
     ChainEdges,
     CorrectionProblem,
@@ -63,7 +64,7 @@ Item = TypeVar("Item")
 Result = TypeVar("Result")
 
 #: who computes the edges' terms and the banded factor (:attr:`SolverOptions.kernels`)
-Kernels = Literal["auto", "numpy", "numba"]
+Kernels = Literal["auto", "numpy", "compiled", "numba"]
 
 #: sub-diagonals of the frame block of the normal equations (see module docstring)
 BANDWIDTH = 17
@@ -96,13 +97,14 @@ class SolverOptions:
         Threads that accumulate the edges side by side; None: one per CPU this process may
         use. The answer does not depend on it (the work is cut into the same parts either
         way); set 1 where processes already fill the CPUs (a cluster).
-    kernels : {"auto", "numpy", "numba"}
+    kernels : {"auto", "numpy", "compiled", "numba"}
         Who computes the edges' terms and the banded factor: numpy and LAPACK
         (:mod:`demo2robot.correct.arrays`), or numba's compiled kernels
-        (:mod:`demo2robot.correct.kernels`), about 3 times faster per solve on 2 cores but
-        0.6-1.2 s to import and load in each process. ``"auto"`` (:func:`kernels_for`) takes the
-        compiled ones for chains long enough to pay for loading them. The answers agree to
-        rounding.
+        (:mod:`demo2robot.correct.kernels`), 2.5-3 times faster per solve on 2 cores: ahead of
+        time (``"compiled"``: imported in milliseconds, built once per machine on first use) or
+        just in time (``"numba"``: 0.6-1.2 s to import and load in each process). ``"auto"``
+        (:func:`kernels_for`) takes the compiled ones for chains long enough to be worth their
+        build. numpy's answers and numba's agree to rounding.
     """
 
     max_iterations: int = 50
@@ -118,8 +120,10 @@ class SolverOptions:
     def __post_init__(self) -> None:
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
-        if self.kernels not in ("auto", "numpy", "numba"):
-            raise ValueError(f"kernels must be auto, numpy or numba, got {self.kernels!r}")
+        if self.kernels not in ("auto", "numpy", "compiled", "numba"):
+            raise ValueError(
+                f"kernels must be auto, numpy, compiled or numba, got {self.kernels!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -713,7 +717,7 @@ def _factorize(
     C = C[order]
     C = C + lam * np.maximum(np.einsum("kii->ki", C), min_diagonal)[:, :, None] * np.eye(6)
     S = _schur(sides, C)
-    info = kernels.band_cholesky(S)
+    info = kernels.band_cholesky(S, 0.0, 0.0)
     if info != 0:
         raise np.linalg.LinAlgError(f"Schur complement not positive definite (row {info})")
     return _Factor(n, band, sides, grasp, row, S, kernels, pool)
@@ -813,33 +817,47 @@ def compile_kernels() -> float:
     return seconds
 
 
-#: from this many frames on, ``kernels="auto"`` takes numba's kernels: the default (robust)
-#: solve saves more than loading them costs a process (``benchmarks/bench_kernels.py``
-#: measures the break-even: between 10 000 and 14 000 frames on 2 cores, where numba's kernels
-#: take 0.6-1.0 s to load in a fresh process and are about 3 times faster per solve)
-JIT_FRAMES = 12_000
+#: from this many frames on, ``kernels="auto"`` takes the compiled kernels (see
+#: :func:`kernels_for`): from where they shorten a robust correction by more than 0.1 s
+#: (``benchmarks/bench_kernels.py``: between 2 000 and 3 500 frames on 2 cores, where they are
+#: 2.4-3 times faster per solve and import in 4 ms)
+COMPILED_FRAMES = 3_000
 
 
 def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
     """The kernels a solve of ``n_frames`` frames takes (:attr:`SolverOptions.kernels`), loaded.
 
-    ``"auto"``: numba's from :data:`JIT_FRAMES` frames on, numpy's below. The choice depends
-    on the problem only, not on what this process has loaded before, so that a problem is
-    solved with the same sums in any process (the kernels' answers differ by rounding).
+    * ``"numpy"``: :mod:`demo2robot.correct.arrays`.
+    * ``"compiled"``: numba's kernels compiled ahead of time (:mod:`demo2robot.correct.compiled`,
+      built on their first use, 5-15 s once), or numba's just-in-time ones where they cannot
+      be built: the same sums.
+    * ``"numba"``: numba's just-in-time kernels (:mod:`demo2robot.correct.kernels`), which
+      release the interpreter lock and so run on the solver's threads, but take 0.6-1.2 s to
+      load in each process.
+    * ``"auto"``: the compiled ones from :data:`COMPILED_FRAMES` frames on, numpy's below. They
+      are 2.5-3 times faster per solve and load in milliseconds, but their first use on a
+      machine builds them: a short chain, whose solve they would shorten by less than 0.1 s,
+      does not wait for that. The choice depends on the problem only, not on what this process
+      has loaded before, so that a problem is solved with the same sums in any process (numpy's
+      and numba's answers differ by rounding).
     """
     if choice == "auto":
-        choice = "numba" if n_frames >= JIT_FRAMES else "numpy"
+        choice = "compiled" if n_frames >= COMPILED_FRAMES else "numpy"
     if choice == "numpy":
         return arrays
+    if choice == "compiled":
+        module = compiled.load()
+        if module is not None:
+            return module
     compile_kernels()
     from demo2robot.correct import kernels  # imported (and loaded) by compile_kernels
 
     return kernels
 
 
-#: ``reweight(hand, obj)``: new weights of the unary edges (hand edges, then object edges) at
-#: these poses, or None when they have not changed
-Reweight = Callable[[SE3, SE3], "FloatArray | None"]
+#: ``reweight(errors)``: new weights of the unary edges (hand edges, then object edges) from
+#: their errors ``Log(Z^-1 X)`` (m, 6) in that order, or None when they have not changed
+Reweight = Callable[[FloatArray], "FloatArray | None"]
 
 
 def solve(
@@ -855,9 +873,10 @@ def solve(
     options : SolverOptions, optional
     reweight : callable, optional
         Iteratively reweighted least squares (a robust kernel,
-        :mod:`demo2robot.correct.robust`): after every accepted step it is given the poses and
-        may return new weights of the unary edges, which scale their information from then
-        on; the solve converges only at a step after which the weights stay.
+        :mod:`demo2robot.correct.robust`): after every accepted step it is given the unary
+        edges' errors there and may return new weights of the unary edges, which scale their
+        information from then on; the solve converges only at a step after which the weights
+        stay.
 
     Returns
     -------
@@ -868,11 +887,11 @@ def solve(
     opt = options or SolverOptions()
     kernels = kernels_for(opt.kernels, problem.n_frames)  # loaded before the clock starts
     log.debug(
-        "LM on %d frames with the %s kernels (kernels=%s, JIT_FRAMES %d)",
+        "LM on %d frames with the %s kernels (kernels=%s, COMPILED_FRAMES %d)",
         problem.n_frames,
-        "numpy" if kernels is arrays else "numba",
+        "numpy" if kernels is arrays else "compiled" if compiled.built(kernels) else "numba",
         opt.kernels,
-        JIT_FRAMES,
+        COMPILED_FRAMES,
     )
     # numpy's few products here are small; OpenBLAS's threads would spin after each, taking
     # the CPUs from the solver's own threads (measured: 0.36-0.43 s instead of 0.29 s at 10 000
@@ -914,8 +933,11 @@ def _solve(
         """The edges with the unary weights ``reweight`` gives at ``X``; None if unchanged."""
         if reweight is None:
             return None
-        now = X.state()
-        w = reweight(now.hand, now.obj)
+        stored = np.empty((len(edges.u_vertex), 6))
+        kernels.unary_errors(X.XR, X.Xt, edges.u_vertex, edges.u_R, edges.u_t, stored)
+        errors = np.empty_like(stored)
+        errors[edges.u_order] = stored  # in the problem's order
+        w = reweight(errors)
         if w is None:
             return None
         w = w[edges.u_order]  # as the edges are stored
@@ -938,6 +960,7 @@ def _solve(
         return band
 
     fresh = True  # factor the normal matrix at the current state
+    settled = False  # the weights stayed at the last accepted step
     while not converged and iterations < opt.max_iterations:
         iterations += 1
         if fresh or factor is None:
@@ -959,11 +982,14 @@ def _solve(
             break
         Vc = V.retract(dx, dg, kernels)
         # most steps are accepted: the trial brings its gradient, and its normal matrix when
-        # a fresh factor will follow in any case
-        if accepted + 1 < opt.fresh_steps:  # a fresh factor follows in any case
-            trial = _accumulate(edges, Vc, arrays.NORMAL, pool, spent())
+        # a fresh factor will follow in any case. Under a robust kernel it brings its cost
+        # only while the weights still change (new weights would make its derivatives stale),
+        # and never a normal matrix (its derivatives follow once its weights are known)
+        if reweight is not None:
+            mode = arrays.GRADIENT if settled else arrays.COST
         else:
-            trial = _accumulate(edges, Vc, arrays.GRADIENT, pool)
+            mode = arrays.NORMAL if accepted + 1 < opt.fresh_steps else arrays.GRADIENT
+        trial = _accumulate(edges, Vc, mode, pool, spent() if mode == arrays.NORMAL else None)
         cost = trial.cost
         log.debug(
             "LM %d: cost %.9g -> %.9g (lambda %.3g, %s normal matrix)",
@@ -981,6 +1007,7 @@ def _solve(
                 lam = max(lam / opt.lambda_factor, 1e-12)
             V, lin = Vc, trial
             changed = reweighted(V)
+            settled = changed is None
             if changed is not None:  # the cost is another function now: linearise it here
                 edges = changed
                 old = lin.band if lin.band is not None else spent()
@@ -994,6 +1021,9 @@ def _solve(
             # the normal matrix changes little near the optimum: reuse its factor while the
             # steps it gives keep their promise (the gradient stays exact, so does the optimum)
             fresh = accepted < opt.fresh_steps or decrease < 0.5 * predicted
+            if mode == arrays.COST:  # the trial brought its cost only
+                then = arrays.NORMAL if fresh else arrays.GRADIENT
+                lin = _accumulate(edges, V, then, pool, spent() if fresh else None)
         elif not refreshed:
             fresh = True  # the reused factor failed: make a new one here
         else:
