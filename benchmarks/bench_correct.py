@@ -499,7 +499,7 @@ def measure(
     repeat: int,
     skip_lm_above: int,
     segments: int | None = None,
-    kernels: Kernels = "numba",
+    kernels: Kernels = "compiled",
 ) -> SizeResult:
     print(f"\n== n = {n} frames (seed {seed}, best of {repeat}) ==", flush=True)
     t0 = time.perf_counter()
@@ -691,11 +691,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         "--kernels",
-        choices=["numba", "numpy"],
-        default="numba",
-        help="the solver's kernels (SolverOptions.kernels): numba's, loaded before the clock "
-        "(a process that has paid their start-up, or a chain from JIT_FRAMES frames on), or "
-        "numpy's and LAPACK's (a shorter chain in a fresh process; bench_kernels.py)",
+        choices=["compiled", "numba", "numpy", "auto"],
+        default="compiled",
+        help="the solver's kernels (SolverOptions.kernels), loaded before the clock: numba's "
+        "compiled ahead of time (the default: what demo2robot correct takes from "
+        "COMPILED_FRAMES frames on), numba's just in time, numpy's, or auto (numpy's below "
+        "COMPILED_FRAMES; bench_kernels.py)",
     )
     parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
