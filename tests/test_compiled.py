@@ -74,6 +74,31 @@ def test_a_failed_build_leaves_the_just_in_time_kernels(tmp_path, monkeypatch, c
     assert solver.kernels_for("compiled", 3).__name__ == "demo2robot.correct.kernels"
 
 
+def test_the_cli_says_the_build_at_its_default_verbosity(tmp_path, monkeypatch):
+    """The build (5-15 s once) shows in a plain ``correct``'s output, not only under -v."""
+    from click.testing import CliRunner
+
+    from demo2robot.cli import app
+    from demo2robot.example import example_folder
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(compiled, "_loaded", {})
+    monkeypatch.setattr(solver, "COMPILED_FRAMES", 0)  # auto takes them for the example
+    built = []
+
+    def build(key, folder):
+        built.append(key)
+        raise OSError("no C compiler")  # a build's outcome is tested above
+
+    monkeypatch.setattr(compiled, "_build", build)
+    example = example_folder()
+    args = ["correct", str(example / "hand.tum"), str(example / "object.tum")]
+    r = CliRunner().invoke(app, [*args, "-o", str(tmp_path / "out")])
+    assert r.exit_code == 0, r.output
+    assert built and "compiling the correction kernels" in r.stderr
+    assert (tmp_path / "out" / "hand.tum").exists()  # corrected by the fallback
+
+
 def test_no_writable_cache_leaves_the_just_in_time_kernels(tmp_path, monkeypatch, caplog):
     (tmp_path / "a file").write_text("")
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "a file"))  # no folder can be made
