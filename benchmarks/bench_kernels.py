@@ -5,7 +5,7 @@ What is measured
 The solver has three sets of kernels: numpy's and LAPACK's (:mod:`demo2robot.correct.arrays`),
 ready once numpy and scipy's LAPACK module are loaded, and numba's (:mod:`demo2robot.correct.
 kernels`), faster per iteration, either compiled ahead of time into an extension module
-(:mod:`demo2robot.correct.compiled`: built once per machine, then imported without numba; its
+(:data:`demo2robot.compiled.CORRECTION`: built once per machine, then imported without numba; its
 functions hold the interpreter lock, so it runs on one thread) or just in time (numba's cache,
 loaded in every new process; on the solver's threads). The two numba ones give the same sums,
 numpy's differ from theirs by rounding. ``SolverOptions(kernels="auto")`` takes the compiled
@@ -13,8 +13,8 @@ ones from ``COMPILED_FRAMES`` frames on; this benchmark measures where that shou
 
 * **Start-up**: in ``--repeat`` fresh interpreters each, the wall time of loading each set
   (an untimed run first builds the compiled module or fills numba's cache): numba's import and
-  ``compile_kernels()``; ``compiled.load()``; scipy's LAPACK module. Medians. Also the one-off
-  build of the compiled module, in a fresh process into an empty cache.
+  ``compile_kernels()``; ``compiled.load(CORRECTION)``; scipy's LAPACK module. Medians. Also the
+  one-off build of the compiled module, in a fresh process into an empty cache.
 * **Solves**: for each ``--sizes`` frame count, the problem of ``bench_correct.py`` solved as
   ``demo2robot correct`` does by default (``solve_robust`` with the Huber kernel), with each
   set of kernels in this process after a warm-up; the best of ``--repeat``.
@@ -59,8 +59,8 @@ PROBES = {
         "print(time.perf_counter() - t0)"
     ),
     "numba, compiled ahead of time (import)": (
-        "import time\nfrom demo2robot.correct import compiled\nt0 = time.perf_counter()\n"
-        "assert compiled.load() is not None\n"
+        "import time\nfrom demo2robot import compiled\nt0 = time.perf_counter()\n"
+        "assert compiled.load(compiled.CORRECTION) is not None\n"
         "print(time.perf_counter() - t0)"
     ),
     "LAPACK (scipy's module)": (
@@ -80,8 +80,8 @@ def build_seconds() -> float:
     """Wall time of building the compiled module into an empty cache, in a fresh process."""
     with tempfile.TemporaryDirectory() as cache:
         code = (
-            "import time\nfrom demo2robot.correct import compiled\nt0 = time.perf_counter()\n"
-            "assert compiled.load() is not None\nprint(time.perf_counter() - t0)"
+            "import time\nfrom demo2robot import compiled\nt0 = time.perf_counter()\n"
+            "assert compiled.load(compiled.CORRECTION) is not None\nprint(time.perf_counter() - t0)"
         )
         done = subprocess.run(
             [sys.executable, "-c", code],

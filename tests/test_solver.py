@@ -25,7 +25,8 @@ def kernels(request, monkeypatch):
     """The test with each of the solver's kernels (numpy and LAPACK, numba's compiled ahead of
     time and just in time): every solve, linearization and cost takes them, whatever
     ``SolverOptions.kernels`` says."""
-    from demo2robot.correct import compiled, solver
+    from demo2robot import compiled
+    from demo2robot.correct import solver
 
     if request.param == "compiled" and C_COMPILER is None:
         pytest.skip("no C compiler to build the compiled kernels with")
@@ -541,14 +542,15 @@ def test_the_separator_is_the_free_frame_nearest_the_middle(monkeypatch):
 def test_auto_takes_the_compiled_kernels_from_compiled_frames_on(monkeypatch):
     """The choice depends on the chain's length only (the same sums in any process); where the
     kernels cannot be compiled ahead of time, numba's just-in-time ones serve."""
-    from demo2robot.correct import arrays, compiled, solver
+    from demo2robot import compiled
+    from demo2robot.correct import arrays, solver
 
     frames = solver.COMPILED_FRAMES
     assert solver.kernels_for("auto", frames - 1) is arrays
     assert compiled.built(solver.kernels_for("auto", frames))
     assert solver.kernels_for("numpy", 10 * frames) is arrays
     assert solver.kernels_for("numba", 3).__name__ == "demo2robot.correct.kernels"
-    monkeypatch.setattr(compiled, "load", lambda build=True: None)
+    monkeypatch.setattr(compiled, "load", lambda kernels, build=True: None)
     assert solver.kernels_for("compiled", 3).__name__ == "demo2robot.correct.kernels"
     with pytest.raises(ValueError, match="kernels"):
         SolverOptions(kernels="gpu")  # type: ignore[arg-type]

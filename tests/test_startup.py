@@ -77,8 +77,9 @@ def run_correct(out, kernels="auto"):
         "auto": "",
         "compiled": "from demo2robot.correct import solver\nsolver.COMPILED_FRAMES = 0\n",
         "numba": (
-            "from demo2robot.correct import compiled, solver\nsolver.COMPILED_FRAMES = 0\n"
-            "compiled.load = lambda build=True: None\n"
+            "from demo2robot import compiled\nfrom demo2robot.correct import solver\n"
+            "solver.COMPILED_FRAMES = 0\n"
+            "compiled.load = lambda kernels, build=True: None\n"
         ),
     }[kernels]
     return (
@@ -104,6 +105,31 @@ def test_no_correction_imports_numba_once_its_kernels_are_compiled(tmp_path):
     imported_by(run_correct(tmp_path / "build", "compiled"), watched)  # builds them if need be
     assert imported_by(run_correct(tmp_path / "compiled", "compiled"), watched) == set()
     assert "numba" in imported_by(run_correct(tmp_path / "numba", "numba"), watched)
+
+
+#: Python source that evaluates grasp adaption's objective at a few hundred poses about a box
+EVALUATE_GRASPS = (
+    "import numpy as np, trimesh\n"
+    "from scipy.spatial.transform import Rotation\n"
+    "from demo2robot.grasp import GraspOptions, evaluate, load_gripper, object_from_mesh\n"
+    "from demo2robot.se3 import SE3\n"
+    "box = object_from_mesh(trimesh.creation.box([0.2, 0.06, 0.25]))\n"
+    "p = np.random.default_rng(0).uniform(-0.1, 0.1, (300, 3))\n"
+    "q = Rotation.random(300, random_state=0).as_quat()\n"
+    "ev = evaluate(p, q, box, load_gripper('pr2'), SE3.from_pos_quat(p, q), GraspOptions())\n"
+    "assert ev.in_gripper.any()\n"
+)
+
+
+@needs_compiler
+def test_no_grasp_evaluation_imports_numba_once_its_kernels_are_compiled():
+    """The grasp search's kernels are compiled ahead of time too: once built, evaluating the
+    objective imports no numba. The probe sees numba where the just-in-time kernels serve."""
+    watched = ("numba", "llvmlite")
+    imported_by(EVALUATE_GRASPS, watched)  # builds them if need be
+    assert imported_by(EVALUATE_GRASPS, watched) == set()
+    unbuilt = "from demo2robot import compiled\ncompiled.load = lambda kernels, build=True: None\n"
+    assert "numba" in imported_by(unbuilt + EVALUATE_GRASPS, watched)
 
 
 def numba_cache_counts(out):

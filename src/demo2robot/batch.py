@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 
 from demo2robot.errors import InputError
 from demo2robot.io.outputs import atomic_files, zero_durations
+from demo2robot.threads import limited, usable_cpus
 
 if TYPE_CHECKING:
     from demo2robot.motion import SegmentModel, SegmentSamples
@@ -256,17 +257,12 @@ def _write_record(path: Path, record: dict[str, Any]) -> None:
 
 
 def _single_threaded(threads: int) -> Iterator[None]:
-    """numba's and the BLAS's threads limited to ``threads`` while a unit runs."""
-    import numba
+    """demo2robot's parallel loops (:mod:`demo2robot.threads`) and the BLAS's threads limited
+    to ``threads`` while a unit runs."""
     from threadpoolctl import threadpool_limits
 
-    before = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
-    try:
-        with threadpool_limits(threads):
-            yield
-    finally:
-        numba.set_num_threads(before)
+    with limited(threads), threadpool_limits(threads):
+        yield
 
 
 _limited = contextmanager(_single_threaded)
@@ -466,7 +462,7 @@ class BatchOptions:
         A Dask distributed scheduler's address (``tcp://host:8786``), or a
         ``distributed.Client`` to use as it is: the same units run on its workers.
     threads : int
-        numba's, the BLAS's and the solver's threads in each unit (1: a process or a Dask
+        demo2robot's, the BLAS's and the solver's threads in each unit (1: a process or a Dask
         worker's thread per unit keeps the cores busy without oversubscribing them).
     reproducible : bool
         Wall times written as 0 in the manifest.
@@ -495,8 +491,6 @@ def executor(options: BatchOptions) -> Iterator[concurrent.futures.Executor]:
     """Where the units run: a Dask cluster's executor with a scheduler, else a pool of local
     processes (started fresh, not forked: the parent may hold threads)."""
     if options.scheduler is None:
-        from demo2robot.correct.solver import usable_cpus
-
         workers = options.workers or usable_cpus()
         context = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:

@@ -10,7 +10,7 @@ transposed).
 
 The compiled kernels are 2.5-3 times faster per solve on 2 cores. Just in time they cost each
 process 0.6-1.2 s to import numba and load them from its cache; ahead of time
-(:mod:`demo2robot.correct.compiled`) they import in milliseconds, but their first use on a
+(:data:`demo2robot.compiled.CORRECTION`) they import in milliseconds, but their first use on a
 machine builds them. The solver takes these for short chains
 (:func:`demo2robot.correct.solver.kernels_for`).
 """

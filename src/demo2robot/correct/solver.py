@@ -21,8 +21,8 @@ Levenberg–Marquardt damping (Marquardt's scaling of the diagonal) is added to 
 before the elimination. Residuals, the exact Jacobians, the gradient and the Gauss–Newton
 blocks come from one pass over the edges, and the banded factor and its solves from the same
 kernels: numpy's and LAPACK's (:mod:`demo2robot.correct.arrays`), or numba's compiled ones
-(:mod:`demo2robot.correct.kernels`: ahead of time, :mod:`demo2robot.correct.compiled`, or just
-in time) where they pay (:func:`kernels_for`). After
+(:mod:`demo2robot.correct.kernels`: ahead of time, :data:`demo2robot.compiled.CORRECTION`,
+or just in time) where they pay (:func:`kernels_for`). After
 ``SolverOptions.fresh_steps`` accepted steps the factor is reused while the steps keep their
 promise; the gradient stays exact, so this changes the way to the optimum, not the optimum.
 """
@@ -35,7 +35,6 @@ import functools
 import itertools
 import logging
 import math
-import os
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, ThreadPoolExecutor
@@ -47,7 +46,8 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from demo2robot.correct import arrays, compiled
+from demo2robot import compiled
+from demo2robot.correct import arrays
 from demo2robot.correct.problem import (
     ChainEdges,
     CorrectionProblem,
@@ -55,6 +55,7 @@ from demo2robot.correct.problem import (
     UnaryEdges,
 )
 from demo2robot.se3 import SE3
+from demo2robot.threads import usable_cpus
 
 log = logging.getLogger(__name__)
 
@@ -828,9 +829,9 @@ def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
     """The kernels a solve of ``n_frames`` frames takes (:attr:`SolverOptions.kernels`), loaded.
 
     * ``"numpy"``: :mod:`demo2robot.correct.arrays`.
-    * ``"compiled"``: numba's kernels compiled ahead of time (:mod:`demo2robot.correct.compiled`,
-      built on their first use, 5-15 s once), or numba's just-in-time ones where they cannot
-      be built: the same sums.
+    * ``"compiled"``: numba's kernels compiled ahead of time
+      (:data:`demo2robot.compiled.CORRECTION`, built on their first use, 5-15 s once), or
+      numba's just-in-time ones where they cannot be built: the same sums.
     * ``"numba"``: numba's just-in-time kernels (:mod:`demo2robot.correct.kernels`), which
       release the interpreter lock and so run on the solver's threads, but take 0.6-1.2 s to
       load in each process.
@@ -846,7 +847,7 @@ def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
     if choice == "numpy":
         return arrays
     if choice == "compiled":
-        module = compiled.load()
+        module = compiled.load(compiled.CORRECTION)
         if module is not None:
             return module
     compile_kernels()
@@ -898,13 +899,6 @@ def solve(
     # frames on 2 cores, with twice the CPU time)
     with _threads(opt.threads) as pool, threadpool_limits(limits=1, user_api="blas"):
         return _solve(problem, opt, reweight, pool, kernels)
-
-
-def usable_cpus() -> int:
-    """CPUs this process may run on (its affinity where the OS has one, as on Linux)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
 
 
 @contextlib.contextmanager

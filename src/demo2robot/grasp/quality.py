@@ -28,17 +28,21 @@ closest one, measured like ``d_d`` (the paper's last paragraph of §V-A).
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 import fcl
 import numpy as np
-from numba import njit, prange
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from demo2robot import compiled, threads
 from demo2robot.errors import InputError
 from demo2robot.grasp.gripper import GripperSpec
 from demo2robot.grasp.objects import ObjectModel
@@ -164,14 +168,6 @@ class GraspOptions:
                 raise ValueError(f"{key} must be at least 1, got {value}")
 
 
-@njit(cache=True)
-def _ramp(u, width):
-    """1 inside (``u > 0``), 0 outside; with ``width > 0`` a linear ramp of that width."""
-    if width <= 0.0:
-        return 1.0 if u > 0.0 else 0.0
-    return min(max(u / width + 0.5, 0.0), 1.0)
-
-
 def _cell_index(
     points: FloatArray, origin: FloatArray, cell: float, dims: NDArray[np.int64]
 ) -> NDArray[np.int64]:
@@ -234,144 +230,7 @@ class SampleCells:
         )
 
 
-@njit(cache=True)
-def _one_pose(
-    k, out, points, normals, starts, origin, cell, dims, R, t, centres, halves, params, box
-):
-    """The terms of :func:`_pose_terms` for pose ``k``, into ``out[k]``; ``params`` as
-    :func:`_pose_terms` takes them, ``box`` the rows of :func:`_gripper_box`."""
-    half_open, half_length, half_width, plane_tol = params[0], params[1], params[2], params[3]
-    margin_outer, margin_inner, cap, soft = params[4], params[5], params[6], params[7]
-    band = params[8]
-    box_lo, box_hi, grown_c, grown_h = box[0], box[1], box[2], box[3]
-    outer_y = half_open + 2.0 * halves[0, 1]
-    sy = 0.0
-    sz = 0.0
-    sw = 0.0
-    outer = cap - margin_outer
-    inner = cap - margin_outer
-    room = cap
-    y_lo = np.inf
-    y_hi = -np.inf
-    face_lo = -1.0
-    face_hi = -1.0
-    anchor_lo = np.inf
-    anchor_hi = -np.inf
-    depth = 0.0
-    # the cells that the grown box's bounding box, in the object frame, overlaps
-    lo_i = np.empty(3, dtype=np.int64)
-    hi_i = np.empty(3, dtype=np.int64)
-    for a in range(3):
-        c = t[k, a] + R[k, a, 0] * grown_c[0] + R[k, a, 1] * grown_c[1]
-        c += R[k, a, 2] * grown_c[2]
-        h = abs(R[k, a, 0]) * grown_h[0] + abs(R[k, a, 1]) * grown_h[1]
-        h += abs(R[k, a, 2]) * grown_h[2]
-        lo_i[a] = max(int((c - h - origin[a]) // cell), 0)
-        hi_i[a] = min(int((c + h - origin[a]) // cell) + 1, dims[a])
-    for a in range(lo_i[0], hi_i[0]):
-        for b in range(lo_i[1], hi_i[1]):
-            if lo_i[2] >= hi_i[2]:
-                continue
-            base = (a * dims[1] + b) * dims[2]
-            for i in range(starts[base + lo_i[2]], starts[base + hi_i[2]]):
-                d0 = points[i, 0] - t[k, 0]
-                d1 = points[i, 1] - t[k, 1]
-                d2 = points[i, 2] - t[k, 2]
-                # q = R' (p - t)
-                x = R[k, 0, 0] * d0 + R[k, 1, 0] * d1 + R[k, 2, 0] * d2
-                if x < box_lo[0] or x > box_hi[0]:
-                    continue
-                y = R[k, 0, 1] * d0 + R[k, 1, 1] * d1 + R[k, 2, 1] * d2
-                if y < box_lo[1] or y > box_hi[1]:
-                    continue
-                z = R[k, 0, 2] * d0 + R[k, 1, 2] * d1 + R[k, 2, 2] * d2
-                if z < box_lo[2] or z > box_hi[2]:
-                    continue
-                if abs(y) < half_open and abs(z) <= half_length and abs(x) <= plane_tol:
-                    depth = max(depth, half_length - z)
-                wi = _ramp(half_open - abs(y), soft)
-                if wi > 0.0:
-                    wi *= _ramp(half_length - abs(z), soft) * _ramp(plane_tol - abs(x), soft)
-                    sw += wi
-                    sy += wi * y
-                    sz += wi * z
-                if abs(x) <= half_width and abs(z) <= half_length and abs(y) < outer_y:
-                    # the surface a closing finger meets first, and how squarely it faces the
-                    # finger, in one pass: the best of the samples within ``band`` below an
-                    # anchor that moves up to a sample more than ``band`` above it (so within
-                    # two bands of the part's extreme, the extreme itself always among them)
-                    ny = R[k, 0, 1] * normals[i, 0] + R[k, 1, 1] * normals[i, 1]
-                    ny += R[k, 2, 1] * normals[i, 2]
-                    if y > anchor_hi + band:
-                        anchor_hi, face_hi = y, ny
-                    elif y >= anchor_hi - band:
-                        face_hi = max(face_hi, ny)
-                    if y < anchor_lo - band:
-                        anchor_lo, face_lo = y, -ny
-                    elif y <= anchor_lo + band:
-                        face_lo = max(face_lo, -ny)
-                    y_lo = min(y_lo, y)
-                    y_hi = max(y_hi, y)
-                for g in range(centres.shape[0]):
-                    ex = abs(x - centres[g, 0]) - halves[g, 0] - margin_outer
-                    dy = y - centres[g, 1]
-                    ey = abs(dy) - halves[g, 1]
-                    ez = abs(z - centres[g, 2]) - halves[g, 2] - margin_outer
-                    if g < 2 and dy * centres[g, 1] < 0.0:  # a finger, from its inner side
-                        inner = min(inner, max(max(ex, ez), ey - margin_inner))
-                        if ex < 0.0 and ez < 0.0:
-                            room = min(room, ey)
-                    else:
-                        outer = min(outer, max(max(ex, ez), ey - margin_outer))
-    out[k, 0] = sw
-    out[k, 1] = sy / sw if sw > 0.0 else 0.0
-    out[k, 2] = sz / sw if sw > 0.0 else 0.0
-    out[k, 3] = outer
-    out[k, 4] = inner
-    out[k, 5] = room
-    out[k, 6] = y_lo
-    out[k, 7] = y_hi
-    out[k, 8] = depth
-    out[k, 9] = min(face_lo, face_hi)
-
-
-@njit(cache=True)
-def _gripper_box(centres, halves, cap):
-    """The open gripper's bounding box in the TCP frame grown by ``cap``, as rows: its lower
-    and upper corner, its centre and its half extents (4, 3)."""
-    box = np.empty((4, 3))
-    for a in range(3):
-        box[0, a] = np.min(centres[:, a] - halves[:, a]) - cap
-        box[1, a] = np.max(centres[:, a] + halves[:, a]) + cap
-        box[2, a] = 0.5 * (box[0, a] + box[1, a])
-        box[3, a] = 0.5 * (box[1, a] - box[0, a])
-    return box
-
-
-@njit(cache=True, parallel=True)
-def _terms_parallel(points, normals, starts, origin, cell, dims, R, t, centres, halves, params):
-    """:func:`_pose_terms` over the poses on all threads."""
-    out = np.empty((R.shape[0], 10))
-    box = _gripper_box(centres, halves, params[6])
-    cloud = (points, normals, starts, origin, cell, dims)
-    for k in prange(R.shape[0]):
-        _one_pose(k, out, *cloud, R, t, centres, halves, params, box)
-    return out
-
-
-@njit(cache=True)
-def _terms_serial(points, normals, starts, origin, cell, dims, R, t, centres, halves, params):
-    """:func:`_pose_terms` over the poses on one thread: a parallel region for a pose or two
-    waits on threads that have nothing to do, seconds on a busy machine."""
-    out = np.empty((R.shape[0], 10))
-    box = _gripper_box(centres, halves, params[6])
-    cloud = (points, normals, starts, origin, cell, dims)
-    for k in range(R.shape[0]):
-        _one_pose(k, out, *cloud, R, t, centres, halves, params, box)
-    return out
-
-
-#: batches smaller than this are evaluated on one thread
+#: a batch is evaluated on a thread for every this many poses, up to one per CPU
 _PARALLEL_FROM = 8
 
 
@@ -415,9 +274,44 @@ def _pose_terms(
     looks only at the cells (sides ``cell``) that the grown box's bounding box in the object
     frame overlaps.
     """
-    kernel = _terms_parallel if len(R) >= _PARALLEL_FROM else _terms_serial
-    args = (cells.points, cells.normals, cells.starts, cells.origin, cells.cell, cells.dims, R, t)
-    return np.asarray(kernel(*args, centres, halves, np.asarray(params, dtype=np.float64)))
+    m = len(R)
+    out = np.empty((m, 10))
+    kernel = pose_kernels().pose_terms
+    args = (
+        *(cells.points, cells.normals, cells.starts, cells.origin, float(cells.cell), cells.dims),
+        *(np.ascontiguousarray(a, dtype=np.float64) for a in (R, t, centres, halves, params)),
+        out,
+    )
+    count = min(threads.available(), m // _PARALLEL_FROM)
+    if count <= 1:
+        kernel(*args, 0, m)
+        return out
+    # the poses' costs differ (a pose near the surface meets many samples): a few parts a
+    # thread, so that none waits long for the last
+    bounds = np.linspace(0, m, min(4 * count, m) + 1).astype(int)
+    parts = [(int(lo), int(hi)) for lo, hi in itertools.pairwise(bounds)]
+    list(_pool(count).map(lambda part: kernel(*args, *part), parts))
+    return out
+
+
+@functools.cache
+def pose_kernels() -> ModuleType:
+    """The kernels of :func:`_pose_terms`: compiled ahead of time
+    (:data:`demo2robot.compiled.GRASP`, imported in milliseconds, built on first use), or
+    numba's just-in-time ones (:mod:`demo2robot.grasp.kernels`: about a second to import and
+    load in each process) where they cannot be built; the same sums."""
+    module = compiled.load(compiled.GRASP)
+    if module is not None:
+        return module
+    from demo2robot.grasp import kernels
+
+    return kernels
+
+
+@functools.cache
+def _pool(count: int) -> ThreadPoolExecutor:
+    """A pool of ``count`` threads for :func:`_pose_terms`, kept for the process."""
+    return ThreadPoolExecutor(max_workers=count, thread_name_prefix="demo2robot-grasp")
 
 
 @dataclass(frozen=True, eq=False)
