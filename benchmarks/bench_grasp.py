@@ -3,7 +3,7 @@ triangles, in the process and as a whole ``demo2robot adapt-grasp`` command.
 
 What is measured
 ----------------
-In the process, after one untimed warm-up (numba compiles or loads its kernels on first use),
+In the process, after one untimed warm-up (the kernels are built or loaded on first use),
 the best of ``--repeat`` runs of building the object model and
 :func:`demo2robot.grasp.adapt_grasp`, split into stages:
 
@@ -27,10 +27,12 @@ the wall time of ``demo2robot adapt-grasp DIR --mesh MESH -o OUT.json`` in a sub
 a demonstration folder as ``demo2robot correct`` writes it (``hand.tum`` holding the
 demonstrated ``T_object_hand``, ``object.tum`` the identity, ``segments.csv`` every frame
 ``manipulation``) and the mesh as a PLY file: the median of ``--process-runs`` runs after an
-untimed one (warm: numba's cache on disk, the files in the OS cache). Then one run with
-``NUMBA_CACHE_DIR`` a new empty folder, so that numba compiles every kernel again (the
-package's own cache files are left alone): what a first call after installing costs. Also the
-start-up alone (``python -c "import demo2robot.cli"``), which every command pays.
+untimed one (warm: the kernels built, the files in the OS cache). Then one run with
+``NUMBA_CACHE_DIR`` a new empty folder, so that the kernels are compiled again: the grasp
+kernels' extension module (:data:`demo2robot.compiled.GRASP`) is built there, or numba's
+just-in-time cache filled where it cannot be (the package's own caches are left alone): what a
+first call after installing costs. Also the start-up alone (``python -c "import
+demo2robot.cli"``), which every command pays.
 
 Targets (PASS/FAIL; ``--check`` exits 1 on a FAIL): the search at most 0.5 s for every object
 and size; the warm whole process at most 2 s. The paper's Matlab took 60-240 s. Printed
@@ -247,14 +249,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="objects timed as a whole adapt-grasp process (none: skip)",
     )
     parser.add_argument("--process-runs", type=int, default=3, help="warm runs, the median kept")
-    parser.add_argument("--no-cold", action="store_true", help="skip the run without numba cache")
+    parser.add_argument(
+        "--no-cold", action="store_true", help="skip the run with an empty kernel cache"
+    )
     parser.add_argument("--check", action="store_true", help="exit 1 if a target fails")
     args = parser.parse_args(argv)
 
     print("machine:", machine("numpy", "trimesh", "python-fcl"))
     verdicts: list[bool] = []
     if args.objects:
-        run("box", 12, 1)  # warm-up: numba compiles or loads its kernels
+        run("box", 12, 1)  # warm-up: the kernels are built or loaded
         print(
             f"{'object':<8}{'faces':>7}{'samples':>9}{'grid poses':>11}{'model s':>9}"
             f"{'grid s':>8}{'refine s':>10}{'search s':>10}{'total s':>9}  psi     d_g     d_d"
@@ -322,10 +326,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 cache.mkdir()
                 cold = timed(cmd, env={**os.environ, "NUMBA_CACHE_DIR": str(cache)})
                 written = sum(1 for p in cache.rglob("*") if p.suffix in (".nbi", ".nbc"))
+                built = sum(1 for _ in cache.rglob("_compiled_*"))
                 print(
                     f"first call without the kernel cache ({name}, NUMBA_CACHE_DIR empty): "
-                    f"{cold:.3f} s ({cold - warm:+.3f} s on its warm median), {written} kernel "
-                    "cache files written anew"
+                    f"{cold:.3f} s ({cold - warm:+.3f} s on its warm median), {written} numba "
+                    f"cache files and {built} compiled kernel modules written anew"
                 )
         print(
             f"\ntarget: [{'PASS' if ok else 'FAIL'}] slowest warm whole process {worst:.3f} s <= "

@@ -25,8 +25,8 @@ def _ramp(u, width):
 def _one_pose(
     k, out, points, normals, starts, origin, cell, dims, R, t, centres, halves, params, box
 ):
-    """The terms of :func:`_pose_terms` for pose ``k``, into ``out[k]``; ``params`` as
-    :func:`_pose_terms` takes them, ``box`` the rows of :func:`_gripper_box`."""
+    """The terms of :func:`demo2robot.grasp.quality._pose_terms` for pose ``k``, into
+    ``out[k]``; ``params`` as that takes them, ``box`` the rows of :func:`_gripper_box`."""
     half_open, half_length, half_width, plane_tol = params[0], params[1], params[2], params[3]
     margin_outer, margin_inner, cap, soft = params[4], params[5], params[6], params[7]
     band = params[8]
