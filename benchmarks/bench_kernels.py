@@ -12,9 +12,11 @@ numpy's differ from theirs by rounding. ``SolverOptions(kernels="auto")`` takes 
 ones from ``COMPILED_FRAMES`` frames on; this benchmark measures where that should be.
 
 * **Start-up**: in ``--repeat`` fresh interpreters each, the wall time of loading each set
-  (an untimed run first builds the compiled module or fills numba's cache): numba's import and
-  ``compile_kernels()``; ``compiled.load(CORRECTION)``; scipy's LAPACK module. Medians. Also the
-  one-off build of the compiled module, in a fresh process into an empty cache.
+  (an untimed run first builds the compiled module or fills numba's cache), numpy and the
+  module already imported, as in the solver's process: numba's import and ``compile_kernels()``;
+  ``compiled.load(CORRECTION)`` (the cache key and the module's import); scipy's LAPACK module.
+  Medians. Also the one-off build of the compiled module, in a fresh process into an empty
+  cache.
 * **Solves**: for each ``--sizes`` frame count, the problem of ``bench_correct.py`` solved as
   ``demo2robot correct`` does by default (``solve_robust`` with the Huber kernel), with each
   set of kernels in this process after a warm-up; the best of ``--repeat``.
@@ -52,19 +54,21 @@ from machine import machine
 from demo2robot.correct import RobustOptions, solve_robust
 from demo2robot.correct.solver import COMPILED_FRAMES, Kernels, SolverOptions
 
+#: each probe imports numpy and its module before the clock starts, as the solver's process has
 PROBES = {
     "numba, just in time (import + load)": (
-        "import time; t0 = time.perf_counter()\n"
-        "from demo2robot.correct.solver import compile_kernels; compile_kernels()\n"
+        "import time\nimport numpy\nfrom demo2robot.correct.solver import compile_kernels\n"
+        "t0 = time.perf_counter()\ncompile_kernels()\n"
         "print(time.perf_counter() - t0)"
     ),
     "numba, compiled ahead of time (import)": (
-        "import time\nfrom demo2robot import compiled\nt0 = time.perf_counter()\n"
+        "import time\nimport numpy\nfrom demo2robot import compiled\nt0 = time.perf_counter()\n"
         "assert compiled.load(compiled.CORRECTION) is not None\n"
         "print(time.perf_counter() - t0)"
     ),
     "LAPACK (scipy's module)": (
-        "import time\nfrom demo2robot.correct import arrays\nt0 = time.perf_counter()\n"
+        "import time\nimport numpy\nfrom demo2robot.correct import arrays\n"
+        "t0 = time.perf_counter()\n"
         "arrays._lapack()\n"
         "print(time.perf_counter() - t0)"
     ),

@@ -84,7 +84,7 @@ def test_a_failed_build_leaves_the_just_in_time_kernels(tmp_path, monkeypatch, c
 
 
 def test_the_cli_says_the_build_at_its_default_verbosity(tmp_path, monkeypatch):
-    """The build (5-15 s once) shows in a plain ``correct``'s output, not only under -v."""
+    """The build (10-20 s once) shows in a plain ``correct``'s output, not only under -v."""
     from click.testing import CliRunner
 
     from demo2robot.cli import app

@@ -122,7 +122,7 @@ def app(verbose: int, reproducible: bool) -> None:
     """The options before a command's name: how much to log, and ``--reproducible``."""
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", force=True)
-    # the one-off build of a set of compiled kernels (5-15 s) is said at any verbosity:
+    # the one-off build of a set of compiled kernels (10-20 s) is said at any verbosity:
     # a user whose first long correction or grasp search takes that much longer sees why
     logging.getLogger("demo2robot.compiled").setLevel(min(level, logging.INFO))
     _REPRODUCIBLE["on"] = reproducible

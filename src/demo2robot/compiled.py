@@ -7,7 +7,7 @@ grasp search, with them. The same functions, compiled by numba's ahead-of-time c
 (``numba.pycc``) from the same source, are an extension module that imports as fast as any.
 A :class:`KernelSet` names the numba module and the functions (with their signatures) to
 export: :data:`CORRECTION` (:mod:`demo2robot.correct.kernels`) and :data:`GRASP`
-(:mod:`demo2robot.grasp.kernels`). :func:`load` builds a set's module on first use (5-15 s,
+(:mod:`demo2robot.grasp.kernels`). :func:`load` builds a set's module on first use (10-20 s,
 with the C compiler and Python headers setuptools finds) into a cache beside the package
 (numba's ``NUMBA_CACHE_DIR`` where set, or ``~/.cache/demo2robot`` where the package's folder
 is read-only), under a name that changes with the set's source, this file, numba, numpy and
@@ -283,7 +283,7 @@ def load(kernels: KernelSet, build: bool = True) -> ModuleType | None:
         )
     else:
         t0 = time.perf_counter()
-        log.info("compiling the %s kernels into %s, once (5-15 s) ...", kernels.name, writable[0])
+        log.info("compiling the %s kernels into %s, once (10-20 s) ...", kernels.name, writable[0])
         try:
             module = _import(_build(kernels, key, writable[0]))
             log.info("compiled the %s kernels in %.1f s", kernels.name, time.perf_counter() - t0)

@@ -830,7 +830,7 @@ def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
 
     * ``"numpy"``: :mod:`demo2robot.correct.arrays`.
     * ``"compiled"``: numba's kernels compiled ahead of time
-      (:data:`demo2robot.compiled.CORRECTION`, built on their first use, 5-15 s once), or
+      (:data:`demo2robot.compiled.CORRECTION`, built on their first use, 10-20 s once), or
       numba's just-in-time ones where they cannot be built: the same sums.
     * ``"numba"``: numba's just-in-time kernels (:mod:`demo2robot.correct.kernels`), which
       release the interpreter lock and so run on the solver's threads, but take 0.6-1.2 s to
