@@ -41,10 +41,40 @@ def test_built_once_into_the_cache_then_imported_without_numba(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     path, _ = in_fresh_process(LOAD, env)  # builds: numba is imported for that
     assert os.path.dirname(path) == str(tmp_path / "demo2robot")
-    # the build's temporary folder is gone, the module alone is left
-    assert os.listdir(tmp_path / "demo2robot") == [os.path.basename(path)]
+    # the build's temporary folder is gone, the module alone is left (and the builders' lock)
+    left = os.listdir(tmp_path / "demo2robot")
+    assert [f for f in left if not f.endswith(".lock")] == [os.path.basename(path)]
     again, numba_imported = in_fresh_process(LOAD, env)
     assert again == path and not numba_imported
+
+
+@needs_compiler
+@pytest.mark.skipif(sys.platform == "win32", reason="no build lock without flock")
+def test_processes_that_need_a_module_at_once_build_it_once(tmp_path):
+    """A cluster's first units start together: one builds the module, the other waits for it
+    and imports it (each building it would cost each the whole build)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    code = (
+        "import json, logging\nlogging.basicConfig(level=logging.INFO)\n"
+        "from demo2robot import compiled\n"
+        "print(json.dumps(compiled.load(compiled.GRASP).__file__))\n"
+    )
+    started = [
+        subprocess.Popen(
+            [sys.executable, "-c", code],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
+    ended = [process.communicate() for process in started]
+    assert [process.returncode for process in started] == [0, 0], ended
+    assert len({json.loads(out.strip().splitlines()[-1]) for out, _ in ended}) == 1
+    said = "".join(err for _, err in ended)
+    assert said.count("compiling the grasp kernels") == 1, said
+    assert "waiting for another process to compile the grasp kernels" in said, said
 
 
 @pytest.mark.parametrize("kernels", [compiled.CORRECTION, compiled.GRASP], ids=lambda k: k.name)

@@ -12,7 +12,8 @@ with the C compiler and Python headers setuptools finds) into a cache beside the
 (numba's ``NUMBA_CACHE_DIR`` where set, or ``~/.cache/demo2robot`` where the package's folder
 is read-only), under a name that changes with the set's source, this file, numba, numpy and
 Python, and imports it from there afterwards (a module left by an earlier version may be
-deleted).
+deleted). Processes that need a module at once, as a cluster's first units do, build it once:
+the others wait on a lock file beside it, then import it.
 
 A module is built for the processor family (``x86-64``, say), not for the CPU that builds it,
 so that a cache on a shared file system serves every machine of a cluster; it computes the
@@ -23,6 +24,7 @@ dispatchers do (numba's ahead-of-time wrappers keep it), so that callers run the
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import importlib.machinery
@@ -37,7 +39,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -282,15 +284,48 @@ def load(kernels: KernelSet, build: bool = True) -> ModuleType | None:
             ", ".join(map(str, cache_dirs())),
         )
     else:
-        t0 = time.perf_counter()
-        log.info("compiling the %s kernels into %s, once (10-20 s) ...", kernels.name, writable[0])
+        folder = writable[0]
         try:
-            module = _import(_build(kernels, key, writable[0]))
-            log.info("compiled the %s kernels in %.1f s", kernels.name, time.perf_counter() - t0)
+            with _locked(folder / f".{PREFIX}{kernels.name}.lock", kernels.name, folder):
+                path = folder / _file_name(kernels, key)
+                if path.exists():  # built by another process while this one waited
+                    module = _import(path)
+                else:
+                    t0 = time.perf_counter()
+                    log.info(
+                        "compiling the %s kernels into %s, once (10-20 s) ...", kernels.name, folder
+                    )
+                    module = _import(_build(kernels, key, folder))
+                    log.info(
+                        "compiled the %s kernels in %.1f s", kernels.name, time.perf_counter() - t0
+                    )
         except Exception as exc:  # a missing compiler or headers surface as many kinds
             log.warning("the %s kernels could not be compiled ahead of time: %s", kernels.name, exc)
     _loaded[kernels.name] = module
     return module
+
+
+@contextlib.contextmanager
+def _locked(path: Path, name: str, folder: Path) -> Iterator[None]:
+    """An exclusive lock on the file ``path`` while inside, so that processes that need a set's
+    module at once (a cluster's first units) build it once, the others waiting to import it.
+    The OS lets go of the lock when its process ends, however it ends. Where the OS has no
+    ``flock`` (Windows), no lock: each of those processes builds the module, each whole."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    with open(path, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("waiting for another process to compile the %s kernels into %s", name, folder)
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def built(kernels: ModuleType) -> bool:
