@@ -5,9 +5,9 @@ What is measured
 The solver has three sets of kernels: numpy's and LAPACK's (:mod:`demo2robot.correct.arrays`),
 ready once numpy and scipy's LAPACK module are loaded, and numba's (:mod:`demo2robot.correct.
 kernels`), faster per iteration, either compiled ahead of time into an extension module
-(:data:`demo2robot.compiled.CORRECTION`: built once per machine, then imported without numba; its
-functions hold the interpreter lock, so it runs on one thread) or just in time (numba's cache,
-loaded in every new process; on the solver's threads). The two numba ones give the same sums,
+(:data:`demo2robot.compiled.CORRECTION`: built once per machine, then imported without numba)
+or just in time (numba's cache, loaded in every new process); both release the interpreter lock
+and run on the solver's threads. The two numba ones give the same sums,
 numpy's differ from theirs by rounding. ``SolverOptions(kernels="auto")`` takes the compiled
 ones from ``COMPILED_FRAMES`` frames on; this benchmark measures where that should be.
 
@@ -81,14 +81,11 @@ KERNELS: dict[Kernels, str] = {
 
 
 def build_seconds() -> float:
-    """Wall time of building the compiled module into an empty cache, in a fresh process."""
+    """Wall time of building the compiled module into an empty cache, in a fresh process (the
+    compiled kernels' start-up probe, which builds them there)."""
     with tempfile.TemporaryDirectory() as cache:
-        code = (
-            "import time\nfrom demo2robot import compiled\nt0 = time.perf_counter()\n"
-            "assert compiled.load(compiled.CORRECTION) is not None\nprint(time.perf_counter() - t0)"
-        )
         done = subprocess.run(
-            [sys.executable, "-c", code],
+            [sys.executable, "-c", PROBES[KERNELS["compiled"]]],
             capture_output=True,
             text=True,
             check=True,

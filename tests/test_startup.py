@@ -65,6 +65,10 @@ def test_the_solver_imports_scipy_linalg_where_its_lapack_module_does_not_load_a
     assert imported_by(factor.format(unloadable), ("scipy.linalg",)) == {"scipy.linalg"}
 
 
+#: Python source after which the compiled kernels cannot be built: numba's just-in-time serve
+UNBUILT = "from demo2robot import compiled\ncompiled.load = lambda kernels, build=True: None\n"
+
+
 def run_correct(out, kernels="auto"):
     """Python source that runs ``demo2robot correct`` on the bundled example into ``out`` and
     fails unless it exits 0, with the solver's kernels: ``auto`` (numpy's, for this length),
@@ -76,11 +80,7 @@ def run_correct(out, kernels="auto"):
     forced = {
         "auto": "",
         "compiled": "from demo2robot.correct import solver\nsolver.COMPILED_FRAMES = 0\n",
-        "numba": (
-            "from demo2robot import compiled\nfrom demo2robot.correct import solver\n"
-            "solver.COMPILED_FRAMES = 0\n"
-            "compiled.load = lambda kernels, build=True: None\n"
-        ),
+        "numba": f"{UNBUILT}from demo2robot.correct import solver\nsolver.COMPILED_FRAMES = 0\n",
     }[kernels]
     return (
         f"import sys\n{forced}from demo2robot.cli import main\n"
@@ -128,8 +128,7 @@ def test_no_grasp_evaluation_imports_numba_once_its_kernels_are_compiled():
     watched = ("numba", "llvmlite")
     imported_by(EVALUATE_GRASPS, watched)  # builds them if need be
     assert imported_by(EVALUATE_GRASPS, watched) == set()
-    unbuilt = "from demo2robot import compiled\ncompiled.load = lambda kernels, build=True: None\n"
-    assert "numba" in imported_by(unbuilt + EVALUATE_GRASPS, watched)
+    assert "numba" in imported_by(UNBUILT + EVALUATE_GRASPS, watched)
 
 
 def numba_cache_counts(out):

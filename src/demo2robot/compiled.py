@@ -286,7 +286,7 @@ def load(kernels: KernelSet, build: bool = True) -> ModuleType | None:
     else:
         folder = writable[0]
         try:
-            with _locked(folder / f".{PREFIX}{kernels.name}.lock", kernels.name, folder):
+            with _locked(folder, kernels.name):
                 path = folder / _file_name(kernels, key)
                 if path.exists():  # built by another process while this one waited
                     module = _import(path)
@@ -306,17 +306,18 @@ def load(kernels: KernelSet, build: bool = True) -> ModuleType | None:
 
 
 @contextlib.contextmanager
-def _locked(path: Path, name: str, folder: Path) -> Iterator[None]:
-    """An exclusive lock on the file ``path`` while inside, so that processes that need a set's
-    module at once (a cluster's first units) build it once, the others waiting to import it.
-    The OS lets go of the lock when its process ends, however it ends. Where the OS has no
-    ``flock`` (Windows), no lock: each of those processes builds the module, each whole."""
+def _locked(folder: Path, name: str) -> Iterator[None]:
+    """An exclusive lock on set ``name``'s lock file in ``folder`` while inside, so that
+    processes that need a set's module at once (a cluster's first units) build it once, the
+    others waiting to import it. The OS lets go of the lock when its process ends, however it
+    ends. Where the OS has no ``flock`` (Windows), no lock: each of those processes builds the
+    module, each whole."""
     try:
         import fcntl
     except ImportError:
         yield
         return
-    with open(path, "a") as handle:
+    with open(folder / f".{PREFIX}{name}.lock", "a") as handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -833,8 +833,7 @@ def kernels_for(choice: Kernels, n_frames: int) -> ModuleType:
       (:data:`demo2robot.compiled.CORRECTION`, built on their first use, 10-20 s once), or
       numba's just-in-time ones where they cannot be built: the same sums.
     * ``"numba"``: numba's just-in-time kernels (:mod:`demo2robot.correct.kernels`), which
-      release the interpreter lock and so run on the solver's threads, but take 0.6-1.2 s to
-      load in each process.
+      take 0.6-1.2 s to load in each process.
     * ``"auto"``: the compiled ones from :data:`COMPILED_FRAMES` frames on, numpy's below. They
       are 2.5-3 times faster per solve and load in milliseconds, but their first use on a
       machine builds them: a short chain, whose solve they would shorten by less than 0.1 s,
